@@ -1,0 +1,216 @@
+"""A MAVLink 2 link over UDP (or TCP) that routes by system id.
+
+URLs, as pymavlink and MAVProxy spell them:
+
+* ``udpin:HOST:PORT``: bind there and answer whoever sends (a ground station's usual end;
+  ArduPilot SITL ``--serial0 udpclient:HOST:PORT`` sends to it).
+* ``udpout:HOST:PORT``: send to that address from an ephemeral port, and answer whoever else
+  talks to us too (a vehicle's end, like SITL's udpclient).
+* ``tcp:HOST:PORT``: connect as a client (SITL's default ``tcp:127.0.0.1:5760``).
+
+Many vehicles may share one ground-station socket, each from its own address. A plain pymavlink
+``udpin`` replies only to the last sender; :class:`Link` remembers the address every system id
+was last heard from and sends each message to its target system's address (a message for
+system 0, or for no system, goes to every known peer).
+
+Every frame in and out can be written to a :class:`~mavlink_bridge.tlog.TlogWriter` as it
+happens, stamped by the link's ``clock`` (wall time by default; a simulation that runs faster
+than real time passes its own clock).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable
+
+from .dialect import GCS_COMPONENT_ID, GCS_SYSTEM_ID, new_codec
+from .tlog import TlogWriter
+
+Address = tuple[str, int]
+KINDS = ("udpin", "udpout", "tcp")
+
+
+@dataclass(frozen=True)
+class LinkURL:
+    kind: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> LinkURL:
+    """``udpin:HOST:PORT``, ``udpout:HOST:PORT`` or ``tcp:HOST:PORT``; ValueError names what is wrong."""
+    parts = str(url).split(":")
+    if len(parts) != 3 or parts[0] not in KINDS:
+        raise ValueError(f"link {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
+    kind, host, port_text = parts
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"link {url!r}: port {port_text!r} is not a number") from None
+    if not 0 <= port <= 65535 or (port == 0 and kind != "udpin"):
+        raise ValueError(f"link {url!r}: port {port} is out of range")
+    if not host:
+        raise ValueError(f"link {url!r}: no host")
+    return LinkURL(kind, host, port)
+
+
+class Link:
+    """One socket, one MAVLink 2 codec for ``(system, component)``, routing by system id."""
+
+    def __init__(
+        self,
+        url: str | LinkURL,
+        *,
+        system: int = GCS_SYSTEM_ID,
+        component: int = GCS_COMPONENT_ID,
+        tlog: TlogWriter | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.url = url if isinstance(url, LinkURL) else parse_url(url)
+        self.codec = new_codec(system, component)
+        self.tlog = tlog
+        self.clock = clock
+        self.peers: dict[int, Address] = {}
+        """system id -> address it was last heard from."""
+        self.stats: Counter[str] = Counter()
+        self.remote: Address | None = None
+        if self.url.kind == "tcp":
+            self.sock = socket.create_connection((self.url.host, self.url.port), timeout=5.0)
+            self.sock.setblocking(False)
+            self.remote = self.sock.getpeername()[:2]
+        else:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            if self.url.kind == "udpin":
+                self.sock.bind((self.url.host, self.url.port))
+            else:
+                self.sock.bind((self.url.host if self.url.host.startswith("127.") else "", 0))
+                self.remote = (self.url.host, self.url.port)
+            self.sock.setblocking(False)
+        self._extra: set[Address] = set()
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def mav(self) -> Any:
+        """The pymavlink codec: ``link.mav.heartbeat_encode(...)`` builds a message to :meth:`send`."""
+        return self.codec
+
+    @property
+    def local_address(self) -> Address:
+        return self.sock.getsockname()[:2]
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    # ----------------------------------------------------------------- receive
+    def recv(self, timeout: float = 0.0) -> list[Any]:
+        """Every message that arrives within ``timeout`` seconds (at least one poll), in order.
+
+        Bad bytes are counted (``stats['bad']``), never raised; each good message records the
+        address its system was heard from.
+        """
+        out: list[Any] = []
+        if timeout > 0:
+            ready, _, _ = select.select([self.sock], [], [], timeout)
+            if not ready:
+                return out
+        while True:
+            try:
+                if self.url.kind == "tcp":
+                    data, addr = self.sock.recv(65536), self.remote
+                    if not data:
+                        self.stats["closed"] += 1
+                        break
+                else:
+                    data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionError:
+                self.stats["refused"] += 1
+                break
+            self.stats["datagrams_in"] += 1
+            out.extend(self._decode(data, addr))
+        return out
+
+    def _decode(self, data: bytes, addr: Address) -> Iterable[Any]:
+        try:
+            msgs = self.codec.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed input even when robust
+            self.stats["bad"] += 1
+            return []
+        good = []
+        now = self.clock()
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.stats["bad"] += 1
+                continue
+            self.stats["messages_in"] += 1
+            src = m.get_srcSystem()
+            if self.url.kind != "tcp":
+                if self.remote is None or addr != self.remote:
+                    self._extra.add(addr)
+                self.peers[src] = addr
+            m._timestamp = now
+            if self.tlog is not None:
+                self.tlog.write(m.get_msgbuf(), now)
+            good.append(m)
+        return good
+
+    # ----------------------------------------------------------------- send
+    def send(self, msg: Any, target_system: int | None = None) -> int:
+        """Encode ``msg`` (from ``link.mav.*_encode``) and send it where ``target_system`` was
+        last heard from; system 0 or None: to every known peer (and the fixed remote, if any).
+        Returns the number of datagrams sent (0 when the target has not been heard yet)."""
+        buf = msg.pack(self.codec)
+        self.codec.seq = (self.codec.seq + 1) % 256
+        now = self.clock()
+        if self.tlog is not None:
+            self.tlog.write(buf, now)
+        self.stats["messages_out"] += 1
+        if self.url.kind == "tcp":
+            return self._sendto(buf, None)
+        if target_system:
+            addr = self.peers.get(int(target_system)) or self.remote
+            targets = [addr] if addr is not None else []
+        else:
+            targets = set(self.peers.values()) | self._extra | ({self.remote} if self.remote else set())
+        sent = 0
+        for addr in targets:
+            sent += self._sendto(buf, addr)
+        if not targets:
+            self.stats["unroutable"] += 1
+        return sent
+
+    def send_raw(self, buf: bytes, addr: Address) -> None:
+        """Bytes as they are to ``addr`` (a relay or a test; not logged)."""
+        self._sendto(buf, addr)
+
+    def _sendto(self, buf: bytes, addr: Address | None) -> int:
+        try:
+            if addr is None:
+                self.sock.sendall(buf)
+            else:
+                self.sock.sendto(buf, addr)
+        except (BlockingIOError, ConnectionError, OSError):
+            self.stats["send_errors"] += 1
+            return 0
+        self.stats["datagrams_out"] += 1
+        return 1
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
