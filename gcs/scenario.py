@@ -26,6 +26,8 @@ from . import formations
 from .errors import UserError
 from .rhc import InputBounds, Obstacle, RHCConfig
 from .rhc.controller import TABLE9_PARAMS
+from mavlink_bridge.frames import SITL_HOME, Site
+
 from .rhc.model import MODEL_NAMES  # attitude: the paper's u = [roll, pitch, yaw, v_B]; velocity
 
 OPTIMAL_ASSIGNMENT = "optimal"
@@ -63,6 +65,9 @@ class Scenario:
     obstacles: tuple[Obstacle, ...]
     controller: RHCConfig
     seed: int
+    site: Site = Site()
+    """Where the scenario's frame sits in the world (the file's ``[site]`` table): a geodetic
+    origin and the height of z = 0 above the ground (``mavlink_bridge.frames``)."""
 
     @property
     def n_vehicles(self) -> int:
@@ -283,13 +288,28 @@ class _Builder:
         )
         obstacles = self.obstacles(data.get("obstacles", []), controller)
         self.check_geometry(starts, slots, controller, obstacles)
+        site = self.site(data.get("site", {}))
         for a in (starts, slots):
             a.flags.writeable = False
         return Scenario(
             name=name, description=description, source=source, starts=starts, slots=slots,
             leader=leader - 1, leader_slot=leader_slot, assignment=assignment,
-            obstacles=obstacles, controller=controller, seed=seed,
+            obstacles=obstacles, controller=controller, seed=seed, site=site,
         )
+
+    def site(self, table: Any) -> Site:
+        path = "site"
+        self.keys(table, path, ("origin", "z0_height"))
+        origin = table.get("origin", list(SITL_HOME))
+        if not isinstance(origin, list) or len(origin) != 3:
+            raise self.fail(_join(path, "origin"), f"must be [latitude, longitude, altitude] (deg, deg, m AMSL), got {origin!r}")
+        lat, lon, alt = (self.number(v, _join(path, "origin")) for v in origin)
+        if not -90.0 < lat < 90.0:
+            raise self.fail(_join(path, "origin"), f"latitude must be in (-90, 90) degrees, got {_fmt(lat)}")
+        if not -180.0 <= lon <= 180.0:
+            raise self.fail(_join(path, "origin"), f"longitude must be in [-180, 180] degrees, got {_fmt(lon)}")
+        z0 = self.number(table.get("z0_height", 10.0), _join(path, "z0_height"))
+        return Site(latitude=lat, longitude=lon, altitude=alt, z0_height=z0)
 
     def leader_slot(self, value: Any, n: int) -> int | None:
         if isinstance(value, str):
@@ -492,7 +512,7 @@ _KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...], _Build]] = {
     "random_sphere": (("center", "radius", "count", "seed", "min_separation"), ("center", "radius", "count"), _random_sphere),
 }
 
-_TOP_KEYS = ("name", "description", "seed", "leader", "leader_slot", "assignment",
+_TOP_KEYS = ("name", "description", "seed", "leader", "leader_slot", "assignment", "site",
              "starts", "targets", "obstacles", "controller")
 _CONTROLLER_KEYS = ("model", "horizon", "p", "m", "Q", "penalty_weight", "d_safe", "d_com",
                     "collisions", "input_bounds", "state_bounds", "optimizer", "optimizer_params",

@@ -7,6 +7,8 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+from mavlink_bridge.frames import Site
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -274,6 +276,16 @@ def test_base_case_loads_with_the_paper_defaults(tmp_path: Path) -> None:
     assert same.source is None
 
 
+def test_site_places_the_frame_and_defaults_to_sitl_home(tmp_path: Path) -> None:
+    assert load_scenario(write(tmp_path, BASE)).site == Site()
+    data = copy.deepcopy(BASE)
+    data["site"] = {"origin": [47.0, 8.0, 400.0], "z0_height": 20.0}
+    site = load_scenario(write(tmp_path, data)).site
+    assert (site.latitude, site.longitude, site.altitude, site.z0_height) == (47.0, 8.0, 400.0, 20.0)
+    lat, lon, alt = site.to_geodetic(np.array([0.0, 0.0, 0.0]))
+    assert (float(lat), float(lon)) == pytest.approx((47.0, 8.0)) and float(alt) == pytest.approx(420.0)
+
+
 def test_angles_in_generators_are_degrees(tmp_path: Path) -> None:
     data = copy.deepcopy(BASE)
     data["targets"] = {"kind": "circle", "center": [0.0, 0.0, 5.0], "radius": 10.0, "count": 3, "start_angle": 90.0}
@@ -325,6 +337,9 @@ _DELETE = object()
 
 BAD_CASES = [
     # (id, {dotted key: value}, field named in the message, words in the message)
+    ("site-origin-short", {"site": {"origin": [1.0, 2.0]}}, "site.origin", "[latitude, longitude, altitude]"),
+    ("site-latitude", {"site": {"origin": [95.0, 2.0, 0.0]}}, "site.origin", "latitude"),
+    ("site-unknown-key", {"site": {"height": 3.0}}, "site.height", "unknown key"),
     ("missing-leader", {"leader": _DELETE}, "leader", "missing"),
     ("missing-tolerance", {"controller.error_tolerance": _DELETE}, "controller.error_tolerance", "missing"),
     ("missing-d_safe", {"controller.d_safe": _DELETE}, "controller.d_safe", "required when collisions"),
