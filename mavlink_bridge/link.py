@@ -13,6 +13,9 @@ Many vehicles may share one ground-station socket, each from its own address. A 
 was last heard from and sends each message to its target system's address (a message for
 system 0, or for no system, goes to every known peer).
 
+``forward="udpout:HOST:PORT"`` copies every datagram in and out to a watcher, so that
+QGroundControl or MAVProxy can follow the same flight.
+
 Every frame in and out can be written to a :class:`~mavlink_bridge.tlog.TlogWriter` as it
 happens, stamped by the link's ``clock`` (wall time by default; a simulation that runs faster
 than real time passes its own clock).
@@ -72,6 +75,7 @@ class Link:
         component: int = GCS_COMPONENT_ID,
         tlog: TlogWriter | None = None,
         clock: Callable[[], float] = time.time,
+        forward: str | None = None,
     ) -> None:
         self.url = url if isinstance(url, LinkURL) else parse_url(url)
         self.codec = new_codec(system, component)
@@ -94,6 +98,14 @@ class Link:
                 self.remote = (self.url.host, self.url.port)
             self.sock.setblocking(False)
         self._extra: set[Address] = set()
+        self._forward: tuple[socket.socket, Address] | None = None
+        if forward:
+            f = parse_url(forward)
+            if f.kind != "udpout":
+                raise ValueError(f"forward {forward!r}: only udpout:HOST:PORT can be a forwarding target")
+            fsock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            fsock.setblocking(False)
+            self._forward = (fsock, (f.host, f.port))
 
     # ----------------------------------------------------------------- properties
     @property
@@ -135,6 +147,7 @@ class Link:
                 self.stats["refused"] += 1
                 break
             self.stats["datagrams_in"] += 1
+            self._copy(data)
             out.extend(self._decode(data, addr))
         return out
 
@@ -173,6 +186,7 @@ class Link:
         if self.tlog is not None:
             self.tlog.write(buf, now)
         self.stats["messages_out"] += 1
+        self._copy(buf)
         if self.url.kind == "tcp":
             return self._sendto(buf, None)
         if target_system:
@@ -203,11 +217,21 @@ class Link:
         self.stats["datagrams_out"] += 1
         return 1
 
+    def _copy(self, data: bytes) -> None:
+        """Forward a copy of every datagram in and out to the watcher (QGroundControl, MAVProxy)."""
+        if self._forward is not None:
+            try:
+                self._forward[0].sendto(data, self._forward[1])
+            except OSError:
+                self.stats["forward_errors"] += 1
+
     def close(self) -> None:
-        try:
-            self.sock.close()
-        except OSError:
-            pass
+        for sock in (self.sock, self._forward[0] if self._forward else None):
+            try:
+                if sock is not None:
+                    sock.close()
+            except OSError:
+                pass
 
     def __enter__(self) -> "Link":
         return self

@@ -14,6 +14,7 @@ import sys
 import typer
 
 from .bench import bench_app
+from .run import connect, run, sim
 from .simulate import simulate
 
 app = typer.Typer(
@@ -26,6 +27,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+app.command("run")(run)
+app.command("connect")(connect)
+app.command("sim")(sim)
 app.command("simulate")(simulate)
 app.add_typer(bench_app, name="bench")
 

@@ -1,0 +1,267 @@
+"""``formation run``, ``formation connect`` and ``formation sim``: the ground station over MAVLink.
+
+* ``run [SCENARIO]``: the main job. Starts the simulated vehicles on loopback (homes under the
+  scenario's starts), the ground station against them, flies the reconfiguration, writes
+  ``flight.tlog``, ``horizons.csv``, ``report.json``/``report.md`` and the figures.
+* ``connect URL --scenario S``: the ground station alone, against vehicles already running
+  (ours, ArduPilot SITL, real copters).
+* ``sim``: the simulated vehicles alone.
+
+Exit codes: 0 the formation was reached with no D_safe breach; 1 not reached, a vehicle not
+ready or lost, or a breach; 2 bad input; 130 interrupted (the report is written all the same).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gcs.errors import UserError
+
+from .common import make_output_folder, stdout_console
+
+DEFAULT_SCENARIO = "table10-line-to-circle-9"
+
+
+def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float], max_horizons: Optional[int],
+             ready_timeout: float, no_stage: bool):
+    from gcs.station.mission import StationOptions
+
+    if encoder not in ("velocity", "attitude"):
+        raise UserError(f"--encoder must be velocity or attitude, got {encoder!r}")
+    if not speedup > 0:
+        raise UserError(f"--speedup must be positive, got {speedup:g}")
+    if tolerance is not None and not tolerance > 0:
+        raise UserError(f"--tolerance must be a positive number of metres, got {tolerance:g}")
+    return StationOptions(encoder=encoder, land=land, tolerance=tolerance, max_horizons=max_horizons,
+                          ready_timeout=ready_timeout, stage=not no_stage)
+
+
+def _fly(link_url: str, scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
+         forward: Optional[str], context: dict, before=None) -> int:
+    """Run the ground station on ``link_url`` and write every output; the exit code."""
+    from gcs.flight_log import flight_metrics, load_flight
+    from gcs.station.clock import Clock
+    from gcs.station.mission import GroundStation
+    from gcs.station.report import write_horizons_csv, write_report
+    from mavlink_bridge.link import Link
+    from mavlink_bridge.tlog import TlogWriter
+
+    console = stdout_console()
+    err = typer.echo
+    tlog_path = folder / "flight.tlog"
+    tlog_path.unlink(missing_ok=True)
+    clock = Clock(speedup)
+    tlog = TlogWriter(tlog_path)
+    try:
+        link = Link(link_url, tlog=tlog, clock=clock.now, forward=forward)
+    except OSError as exc:
+        tlog.close()
+        raise UserError(f"cannot open {link_url}: {exc.strerror or exc}") from None
+
+    def on_event(t: float, text: str) -> None:
+        if not quiet or text.startswith("SAFETY") or text.startswith("failed"):
+            console.print(f"[{t:7.2f} s] {text}", highlight=False)
+
+    def on_horizon(r) -> None:
+        if not quiet:
+            console.print(
+                f"  {r.phase:<11} k={r.index:<3} t={r.time:6.2f} s  err rms {r.error_rms:7.3f} m max {r.error_max:7.3f} m"
+                f"  sep {r.least_separation:6.2f} m  plan {r.planned_min_distance:6.2f} m  solve {1e3 * r.solve_time:6.1f} ms"
+                f"  link {r.heard}/{len(systems)} age {r.fix_age_max:4.2f} s" + ("" if r.plan_sent else "  HOLD"),
+                highlight=False,
+            )
+
+    station = GroundStation(link, scenario, systems, clock=clock, options=options, on_event=on_event, on_horizon=on_horizon)
+    interrupted = False
+    try:
+        if before is not None:
+            before(link)
+        outcome = station.fly()
+    except KeyboardInterrupt:
+        interrupted = True
+        outcome = station.outcome
+        outcome.failure = "interrupted by the operator"
+        station.stop_all()
+    finally:
+        link.close()
+        tlog.close()
+    metrics = None
+    if tlog_path.exists():
+        flight = load_flight(tlog_path)
+        m = flight_metrics(flight, scenario=scenario, systems=systems)
+        metrics = m.as_dict()
+    context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
+                   encoder=options.encoder, link=link_url)
+    write_horizons_csv(outcome.rows, folder / "horizons.csv")
+    data = write_report(folder, outcome, context, metrics)
+    try:
+        from gcs.station.figures import write_flight_figures
+
+        write_flight_figures(tlog_path, scenario, systems, folder)
+    except Exception as exc:  # figures are a convenience; never lose the report for them
+        console.print(f"figures not written: {exc}", highlight=False)
+    breaches = (metrics or {}).get("breaches") or []
+    for b in breaches[:10]:
+        err(f"SAFETY BREACH (from the tlog): {b}", err=True)
+    m = metrics or {}
+    console.print(
+        f"{scenario.name}: {'formation reached' if outcome.reached else 'formation NOT reached'}"
+        + (f" in {outcome.time_to_formation:.2f} s" if outcome.time_to_formation is not None else "")
+        + f"; least separation {_m(m.get('least_separation'))} m from the tlog (D_safe {scenario.controller.d_safe:g} m)"
+        + f"; setpoints {_rate(outcome, station)} Hz per vehicle; results in {folder}/",
+        highlight=False,
+    )
+    if interrupted:
+        return 130
+    if outcome.failure:
+        err(f"error: {outcome.failure}", err=True)
+        return 1
+    return 0 if data["ok"] else 1
+
+
+def _m(x) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
+def _rate(outcome, station) -> str:
+    rows = outcome.rows
+    if not rows or outcome.reconfigure_started is None:
+        return "n/a"
+    span = (station.clock.now() - station.t0) - outcome.reconfigure_started
+    n = [c for c in outcome.setpoints_sent.values()]
+    return f"{min(n) / max(span, 1e-9):.1f}" if n else "n/a"
+
+
+def run(
+    scenario: str = typer.Argument(DEFAULT_SCENARIO, help="A scenario .toml file or a shipped scenario's name."),
+    out: Optional[Path] = typer.Option(None, "--out", show_default="results/run-<scenario name>", help="Output folder."),
+    speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second (vehicles and ground station)."),
+    port: int = typer.Option(14550, "--port", help="Ground-station UDP port on 127.0.0.1 (0: any free port)."),
+    arm_delay: Optional[float] = typer.Option(None, "--arm-delay", show_default="the simulator's", help="Seconds after boot before the simulated vehicles can arm (their EKF)."),
+    encoder: str = typer.Option("velocity", "--encoder", help="velocity (SET_POSITION_TARGET_LOCAL_NED) or attitude (SET_ATTITUDE_TARGET)."),
+    land: bool = typer.Option(False, "--land", help="Land the vehicles once the formation is reached."),
+    tolerance: Optional[float] = typer.Option(None, "--tolerance", show_default="the scenario's error_tolerance", help="RMS formation error (m) that counts as reached."),
+    max_horizons: Optional[int] = typer.Option(None, "--max-horizons", help="Give up after this many horizons of the reconfiguration."),
+    forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT (QGroundControl, MAVProxy)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
+) -> None:
+    """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case)."""
+    from gcs.scenario import load_scenario
+    from gcs.station.launch import SimulatedVehicles, homes_under_starts
+    from mavlink_bridge.link import Link
+
+    sc = load_scenario(scenario)
+    options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
+    folder = out if out is not None else Path("results") / f"run-{sc.name}"
+    make_output_folder(folder)
+    if not 0 <= port <= 65535:
+        raise UserError(f"--port must be 0..65535, got {port}")
+    if port == 0:  # find a free port now, so the vehicles can be told where to send
+        probe = Link("udpin:127.0.0.1:0")
+        port = probe.local_address[1]
+        probe.close()
+    systems = list(range(1, sc.n_vehicles + 1))
+    vehicles = SimulatedVehicles(homes_under_starts(sc), port, folder, speedup=speedup, arm_delay=arm_delay, seed=sc.seed)
+    context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)"}
+    started = {}
+
+    def start_vehicles(link) -> None:
+        vehicles.start()
+        started["t"] = time.monotonic()
+
+    try:
+        code = _fly(f"udpin:127.0.0.1:{port}", sc, systems, folder, options, speedup, quiet, forward, context, before=start_vehicles)
+    finally:
+        vehicles.stop()
+    if code:
+        raise typer.Exit(code)
+
+
+def connect(
+    url: str = typer.Argument(..., help="Where the vehicles are: udpin:127.0.0.1:14550 (they send to us), udpout:HOST:PORT or tcp:HOST:PORT."),
+    scenario: str = typer.Option(DEFAULT_SCENARIO, "--scenario", help="The scenario to fly."),
+    sysids: Optional[str] = typer.Option(None, "--sysids", show_default="1..N", help="Comma-separated system ids, vehicle 1 first."),
+    out: Optional[Path] = typer.Option(None, "--out", show_default="results/connect-<scenario name>", help="Output folder."),
+    speedup: float = typer.Option(1.0, "--speedup", help="Only for vehicles simulated faster than real time (SITL --speedup)."),
+    encoder: str = typer.Option("velocity", "--encoder", help="velocity or attitude."),
+    land: bool = typer.Option(False, "--land", help="Land the vehicles once the formation is reached."),
+    tolerance: Optional[float] = typer.Option(None, "--tolerance", help="RMS formation error (m) that counts as reached."),
+    max_horizons: Optional[int] = typer.Option(None, "--max-horizons", help="Give up after this many horizons."),
+    ready_timeout: float = typer.Option(120.0, "--ready-timeout", help="Seconds to keep retrying a refused arm (SITL's EKF takes ~40 s)."),
+    no_stage: bool = typer.Option(False, "--no-stage", help="Start the reconfiguration from where the vehicles are."),
+    forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
+) -> None:
+    """The ground station alone, against vehicles already running (ours, ArduPilot SITL, real copters)."""
+    from gcs.scenario import load_scenario
+    from mavlink_bridge.link import parse_url
+
+    sc = load_scenario(scenario)
+    parse_url(url)
+    options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage)
+    systems = _parse_sysids(sysids, sc.n_vehicles)
+    folder = out if out is not None else Path("results") / f"connect-{sc.name}"
+    make_output_folder(folder)
+    context = {"scenario": sc.name, "command": "connect", "vehicles": url}
+    code = _fly(url, sc, systems, folder, options, speedup, quiet, forward, context)
+    if code:
+        raise typer.Exit(code)
+
+
+def _parse_sysids(text: Optional[str], n: int) -> list[int]:
+    if text is None:
+        return list(range(1, n + 1))
+    try:
+        ids = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise UserError(f"--sysids must be comma-separated integers, got {text!r}") from None
+    if len(ids) != n or len(set(ids)) != n or not all(1 <= i <= 255 for i in ids):
+        raise UserError(f"--sysids must name {n} distinct system ids in 1..255 (the scenario has {n} vehicles), got {text!r}")
+    return ids
+
+
+def sim(
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="Place one vehicle under each of this scenario's starts."),
+    count: Optional[int] = typer.Option(None, "--count", help="Or this many vehicles on a line east of ArduPilot SITL's home."),
+    out: str = typer.Option("127.0.0.1:14550", "--out", help="The ground station's HOST:PORT the vehicles send to."),
+    speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second."),
+    arm_delay: Optional[float] = typer.Option(None, "--arm-delay", help="Seconds after boot before they can arm."),
+    seed: int = typer.Option(0, "--seed", help="Seed of wind gusts and sensor noise."),
+) -> None:
+    """The simulated vehicles alone (ports and ids printed); Ctrl-C stops them."""
+    import subprocess
+
+    if (scenario is None) == (count is None):
+        raise UserError("give exactly one of --scenario S or --count N")
+    args = [sys.executable, "-m", "vehicle_sim", "--out", out, "--speedup", repr(speedup), "--seed", str(seed)]
+    if arm_delay is not None:
+        args += ["--arm-delay", repr(arm_delay)]
+    if scenario is not None:
+        import json
+        import tempfile
+
+        from gcs.scenario import load_scenario
+        from gcs.station.launch import homes_under_starts
+
+        sc = load_scenario(scenario)
+        homes = homes_under_starts(sc)
+        fd, path = tempfile.mkstemp(prefix="formation-homes-", suffix=".json")
+        with os.fdopen(fd, "w") as fh:
+            json.dump(homes, fh)
+        args += ["--count", str(len(homes)), "--homes", path]
+    else:
+        if count < 1:
+            raise UserError(f"--count must be at least 1, got {count}")
+        args += ["--count", str(count)]
+    try:
+        code = subprocess.call(args)
+    except KeyboardInterrupt:
+        code = 0
+    if code:
+        raise typer.Exit(code)

@@ -1,0 +1,488 @@
+"""The ground station's mission: discover, ready, take off, stage, reconfigure, hold or land.
+
+:class:`GroundStation` owns one :class:`~mavlink_bridge.link.Link` (every vehicle on it), the
+:class:`~gcs.station.fleet_state.FleetState` built from telemetry, and the phases as plain
+methods run in order by :meth:`GroundStation.fly`. One loop (:meth:`GroundStation.pump`) does
+the I/O of every phase: it receives and decodes telemetry, heartbeats at 1 Hz, resends
+unacknowledged commands and streams each vehicle's current setpoint at ``setpoint_rate``.
+
+The closed loop (:meth:`GroundStation.fly_rhc`): every horizon T it takes the positions actually
+received, dead-reckons them over the time the plan will take (measured, smoothed), plans with
+the AHPSODE-RHC (:class:`gcs.rhc.RecedingHorizonController`), checks the planned segments
+against D_safe exactly (:func:`gcs.safety.check_plan`) and sends the plan only when it is safe;
+otherwise every vehicle is told to stop. The flown separation is watched in the telemetry as it
+arrives and any breach fails the run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from gcs.assignment import assign_targets
+from gcs.rhc import RecedingHorizonController, RHCConfig
+from gcs.rhc.cost import pairwise_extremes
+from gcs.scenario import Scenario
+from mavlink_bridge import commands
+from mavlink_bridge.dialect import GUIDED, LAND, MAV
+from mavlink_bridge.frames import enu_to_ned
+from mavlink_bridge.link import Link
+from mavlink_bridge.setpoints import attitude_setpoint, velocity_setpoint
+from mavlink_bridge.telemetry import CommandAck, StatusText, decode
+
+from .attitude_loop import AttitudeLoop
+from .clock import Clock
+from .fleet_state import FleetState
+
+
+class MissionError(RuntimeError):
+    """The mission cannot go on (a vehicle not found, not ready, lost, or a safety breach);
+    ``str()`` is one line that says which vehicle and why."""
+
+
+@dataclass
+class StationOptions:
+    """How the ground station flies (durations in the clock's seconds)."""
+
+    setpoint_rate: float = 10.0
+    """Hz at which each vehicle's setpoint is streamed (>= 10, ArduPilot's guided timeout is 3 s)."""
+    telemetry_rate: float = 10.0
+    """Hz of GLOBAL_POSITION_INT asked from each vehicle."""
+    discover_timeout: float = 30.0
+    ready_timeout: float = 120.0
+    """How long to keep retrying a refused arm (real SITL needs ~40 s for its EKF)."""
+    takeoff_altitude: float | None = None
+    """Metres above home; None: the site's z0_height."""
+    stage_tolerance: float = 0.5
+    """RMS metres at which the vehicles count as at their starts."""
+    tolerance: float | None = None
+    """RMS metres of the formation; None: the scenario's ``error_tolerance``."""
+    hold: float = 2.0
+    """Seconds the formation must stay within tolerance before the run counts it reached."""
+    max_horizons: int | None = None
+    """None: the scenario's controller.max_horizons, at least 30 (a real vehicle lags its plan)."""
+    encoder: str = "velocity"
+    """``velocity``: SET_POSITION_TARGET_LOCAL_NED velocity (+ yaw rate 0); ``attitude``:
+    SET_ATTITUDE_TARGET from an inner velocity loop in the ground station."""
+    land: bool = False
+    """Land every vehicle at the end (otherwise they hover where the formation left them)."""
+    stage: bool = True
+    """Fly to the scenario's starts before the reconfiguration."""
+    max_fix_age: float = 1.0
+    """Seconds after which a vehicle's position is too old to plan from."""
+
+
+@dataclass
+class HorizonRow:
+    phase: str
+    index: int
+    time: float
+    """Seconds since the phase began."""
+    error_rms: float
+    error_max: float
+    least_separation: float
+    """Least separation seen in telemetry during this horizon (m)."""
+    planned_min_distance: float
+    """Least distance of the plan's segments (exact, m)."""
+    solve_time: float
+    """Wall seconds the plan took."""
+    compensation: float
+    """Seconds the positions were dead-reckoned to cover the plan's time."""
+    heard: int
+    fix_age_max: float
+    plan_sent: bool
+
+
+@dataclass
+class FlightOutcome:
+    reached: bool = False
+    time_to_formation: float | None = None
+    """Seconds from the start of the reconfiguration to the formation being reached."""
+    least_separation: float = math.inf
+    least_pair: tuple[int, int] | None = None
+    breaches: list[str] = field(default_factory=list)
+    failure: str | None = None
+    assignment: np.ndarray | None = None
+    targets: np.ndarray | None = None
+    rows: list[HorizonRow] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+    setpoints_sent: dict[int, int] = field(default_factory=dict)
+    reconfigure_started: float | None = None
+    reconfigure_ended: float | None = None
+    plans_refused: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.reached and not self.breaches and self.failure is None
+
+
+class GroundStation:
+    """Flies one scenario's vehicles (system ids ``systems``, vehicle i = ``systems[i]``)."""
+
+    def __init__(
+        self,
+        link: Link,
+        scenario: Scenario,
+        systems: list[int],
+        *,
+        clock: Clock | None = None,
+        options: StationOptions | None = None,
+        on_event: Callable[[float, str], None] | None = None,
+        on_horizon: Callable[[HorizonRow], None] | None = None,
+    ) -> None:
+        if len(systems) != scenario.n_vehicles:
+            raise ValueError(f"scenario {scenario.name} has {scenario.n_vehicles} vehicles, got {len(systems)} system ids")
+        self.link = link
+        self.scenario = scenario
+        self.systems = [int(s) for s in systems]
+        self.clock = clock or Clock()
+        self.options = options or StationOptions()
+        if self.options.encoder not in ("velocity", "attitude"):
+            raise ValueError(f"encoder must be velocity or attitude, got {self.options.encoder!r}")
+        self.fleet = FleetState(self.systems, scenario.site)
+        self.tracker = commands.CommandTracker(self.link.send, self.link.mav)
+        self.outcome = FlightOutcome(setpoints_sent={s: 0 for s in self.systems})
+        self._on_event = on_event
+        self._on_horizon = on_horizon
+        self._velocity: dict[int, np.ndarray] = {}
+        """Current velocity setpoint of each system (scenario frame); streamed by :meth:`pump`."""
+        self._last_heartbeat = -math.inf
+        self._last_setpoints = -math.inf
+        self._attitude = AttitudeLoop()
+        self._window_min = math.inf
+        self.t0 = self.clock.now()
+
+    # ------------------------------------------------------------------ plumbing
+    def event(self, text: str) -> None:
+        t = self.clock.now() - self.t0
+        self.outcome.events.append((t, text))
+        if self._on_event:
+            self._on_event(t, text)
+
+    def pump(self, duration: float = 0.0) -> None:
+        """Do the station's I/O for ``duration`` seconds (at least one pass)."""
+        end = self.clock.now() + duration
+        while True:
+            now = self.clock.now()
+            if now - self._last_heartbeat >= 1.0:
+                self.link.send(self.link.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, MAV.MAV_STATE_ACTIVE))
+                self._last_heartbeat = now
+            if self._velocity and now - self._last_setpoints >= 1.0 / self.options.setpoint_rate:
+                self._stream_setpoints()
+                self._last_setpoints = now
+            for given_up in self.tracker.poll(now):
+                self.event(given_up.describe())
+            remaining = end - now
+            wait = max(0.0, min(remaining, 1.0 / self.options.setpoint_rate))
+            self._receive(self.link.recv(self.clock.wall(wait)))  # sleeps in the socket
+            self._watch_separation(self.clock.now())
+            if self.clock.now() >= end:
+                return
+
+    def _receive(self, messages: list[Any]) -> None:
+        now = self.clock.now()
+        for msg in messages:
+            record = decode(msg)
+            if record is None:
+                continue
+            if isinstance(record, CommandAck):
+                self.tracker.on_ack(record, now)
+            v = self.fleet.update(record, now)
+            if v is not None and isinstance(record, StatusText):
+                self.event(f"vehicle {v.system}: {record.text}")
+
+    def _stream_setpoints(self) -> None:
+        for s, v in self._velocity.items():
+            if self.options.encoder == "attitude":
+                state = self.fleet.vehicles[s]
+                roll, pitch, yaw, climb = self._attitude.command(v, state.velocity, state.yaw or 0.0)
+                msg = attitude_setpoint(self.link.mav, s, roll, pitch, yaw, climb)
+            else:
+                msg = velocity_setpoint(self.link.mav, s, enu_to_ned(v))
+            if self.link.send(msg, s):
+                self.outcome.setpoints_sent[s] += 1
+
+    def _watch_separation(self, now: float) -> None:
+        if len(self.systems) < 2 or not self.fleet.have_positions():
+            return
+        if not any(v.armed for v in self.fleet.vehicles.values()):
+            return
+        x = self.fleet.positions()
+        d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+        d[np.diag_indices(len(x))] = np.inf
+        k = int(np.argmin(d))
+        i, j = divmod(k, len(x))
+        dmin = float(d[i, j])
+        self._window_min = min(self._window_min, dmin)
+        if dmin < self.outcome.least_separation:
+            self.outcome.least_separation = dmin
+            self.outcome.least_pair = (self.systems[i], self.systems[j])
+        d_safe = self.scenario.controller.d_safe
+        if self.scenario.controller.collisions or d_safe > 0:
+            if dmin < d_safe and len(self.outcome.breaches) < 100:
+                text = (f"SAFETY BREACH: vehicles {self.systems[i]} and {self.systems[j]} {dmin:.3f} m apart "
+                        f"(D_safe {d_safe:g} m) at t = {now - self.t0:.2f} s")
+                if not self.outcome.breaches or self.outcome.breaches[-1].split(" at t")[0] != text.split(" at t")[0]:
+                    self.event(text)
+                self.outcome.breaches.append(text)
+
+    def wait_until(self, condition: Callable[[], bool], timeout: float) -> bool:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
+            self.pump(0.05)
+            if condition():
+                return True
+        return condition()
+
+    def stop_all(self) -> None:
+        """Zero velocity to every vehicle, streamed from now on."""
+        self._velocity = {s: np.zeros(3) for s in self.systems}
+        self._stream_setpoints()
+
+    # ------------------------------------------------------------------ phases
+    def discover(self) -> None:
+        self.event(f"waiting for {len(self.systems)} vehicles on {self.link.url}")
+        if not self.wait_until(lambda: not self.fleet.missing(self.clock.now()), self.options.discover_timeout):
+            missing = self.fleet.missing(self.clock.now())
+            raise MissionError(f"vehicles {_ids(missing)} not heard within {self.options.discover_timeout:g} s on {self.link.url}")
+        self.event(f"all {len(self.systems)} vehicles heard")
+        now = self.clock.now()
+        for s in self.systems:
+            self.tracker.send(s, commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, self.options.telemetry_rate), now)
+        self.pump(0.2)
+        for s in self.systems:
+            self.tracker.send(s, commands.message_interval(MAV.MAVLINK_MSG_ID_ATTITUDE, self.options.telemetry_rate), now)
+        if not self.wait_until(self.fleet.have_positions, 10.0):
+            missing = [s for s, v in self.fleet.vehicles.items() if v.position is None]
+            raise MissionError(f"vehicles {_ids(missing)} sent no GLOBAL_POSITION_INT after SET_MESSAGE_INTERVAL")
+
+    def take_off(self) -> None:
+        """GUIDED, arm (retrying a refusal until ``ready_timeout``), NAV_TAKEOFF, climb."""
+        alt = self.options.takeoff_altitude if self.options.takeoff_altitude is not None else self.scenario.site.z0_height
+        self._check_apart("before take-off")
+        airborne: set[int] = {s for s, v in self.fleet.vehicles.items()
+                              if v.armed and v.mode == GUIDED and (v.relative_altitude or 0) > 0.8 * alt}
+        if airborne:
+            self.event(f"vehicles {_ids(sorted(airborne))} already flying in GUIDED: taken as they are")
+        refusals: dict[int, int] = {s: 0 for s in self.systems}
+        last_try: dict[int, float] = {s: -math.inf for s in self.systems}
+        start = self.clock.now()
+        while len(airborne) < len(self.systems):
+            now = self.clock.now()
+            if now - start > self.options.ready_timeout:
+                late = [s for s in self.systems if s not in airborne]
+                why = "; ".join(f"{s}: {self._why_not_ready(s)}" for s in late)
+                raise MissionError(f"vehicles {_ids(late)} not flying after {self.options.ready_timeout:g} s ({why})")
+            for s in self.systems:
+                v = self.fleet.vehicles[s]
+                if s in airborne:
+                    continue
+                if (v.relative_altitude or 0.0) >= 0.9 * alt and v.armed:
+                    airborne.add(s)
+                    self.event(f"vehicle {s} airborne at {v.relative_altitude:.1f} m")
+                    continue
+                if now - last_try[s] < 1.0:
+                    continue
+                if v.mode != GUIDED:
+                    if self._idle(s, MAV.MAV_CMD_DO_SET_MODE):
+                        self.tracker.send(s, commands.set_mode(GUIDED), now)
+                        last_try[s] = now
+                elif not v.armed:
+                    entry = self.tracker.state(s, MAV.MAV_CMD_COMPONENT_ARM_DISARM)
+                    if entry is None or entry.done:
+                        if entry is not None and entry.state == commands.REJECTED:
+                            refusals[s] += 1
+                            if refusals[s] == 1:
+                                self.event(f"vehicle {s} refused to arm ({self._why_not_ready(s)}); retrying")
+                        if entry is None or now - entry.sent_at >= 2.0:
+                            self.tracker.send(s, commands.arm(), now)
+                            last_try[s] = now
+                else:
+                    entry = self.tracker.state(s, MAV.MAV_CMD_NAV_TAKEOFF)
+                    if entry is None or (entry.done and entry.state != commands.ACCEPTED) or (
+                            entry.state == commands.ACCEPTED and now - entry.sent_at > 30.0):
+                        self.tracker.send(s, commands.takeoff(alt), now)
+                        last_try[s] = now
+                        self.event(f"vehicle {s} armed; taking off to {alt:g} m")
+            self.pump(0.1)
+        self.event("all vehicles airborne")
+
+    def _idle(self, system: int, command: int) -> bool:
+        entry = self.tracker.state(system, command)
+        return entry is None or entry.done
+
+    def _why_not_ready(self, system: int) -> str:
+        v = self.fleet.vehicles[system]
+        arm = self.tracker.state(system, MAV.MAV_CMD_COMPONENT_ARM_DISARM)
+        parts = [f"mode {v.mode_name}", "armed" if v.armed else "disarmed"]
+        if arm is not None and arm.state != commands.PENDING:
+            parts.append(arm.describe().split(": ", 1)[1])
+        text = self.fleet.last_text(system)
+        if text:
+            parts.append(repr(text))
+        return ", ".join(parts)
+
+    def _check_apart(self, when: str) -> None:
+        d_safe = self.scenario.controller.d_safe
+        x = self.fleet.positions()
+        for i in range(len(x)):
+            for j in range(i + 1, len(x)):
+                d = float(np.linalg.norm(x[i] - x[j]))
+                if d < d_safe:
+                    raise MissionError(f"{when}: vehicles {self.systems[i]} and {self.systems[j]} are {d:.2f} m apart, "
+                                       f"under D_safe {d_safe:g} m; move them apart first")
+
+    def fly_rhc(self, targets: np.ndarray, config: RHCConfig, tolerance: float, phase: str,
+                max_horizons: int) -> bool:
+        """Close the loop: plan each horizon from telemetry, send only safe plans; True when the
+        RMS error stayed under ``tolerance`` for ``options.hold`` seconds."""
+        sc = self.scenario
+        ctl = RecedingHorizonController(targets, sc.leader, config, seed=sc.seed, obstacles=sc.obstacles)
+        T = float(config.horizon)
+        solve_est = 0.0
+        start = self.clock.now()
+        within_since: float | None = None
+        next_plan = start
+        for k in range(max_horizons):
+            self._window_min = math.inf
+            self.pump(max(0.0, next_plan - self.clock.now()))
+            now = self.clock.now()
+            ages = self.fleet.fix_ages(now)
+            lost = self.fleet.missing(now)
+            if lost:
+                self.stop_all()
+                raise MissionError(f"vehicles {_ids(lost)} lost (no heartbeat for {self.fleet.lost_after:g} s) during {phase}")
+            x_now = self.fleet.positions(now)
+            emax, erms, _ = ctl.errors(x_now)
+            if erms < tolerance:
+                within_since = now if within_since is None else within_since
+                if now - within_since >= self.options.hold:
+                    self.stop_all()
+                    self.event(f"{phase}: formation reached (RMS {erms:.3f} m, max {emax:.3f} m) after {k} horizons")
+                    return True
+            else:
+                within_since = None
+            plan_sent, planned_min = False, math.nan
+            t_solve = time.perf_counter()
+            if float(ages.max()) > self.options.max_fix_age:
+                self.stop_all()
+                self.event(f"{phase}: telemetry {ages.max():.2f} s old from vehicle {self.systems[int(np.argmax(ages))]}; holding")
+                solve_wall = 0.0
+            else:
+                x_plan = self.fleet.positions(now + solve_est)
+                plan = ctl.plan(x_plan)
+                solve_wall = time.perf_counter() - t_solve
+                velocities = ctl.model.velocity(plan.inputs[: config.m])
+                planned_min = _planned_min_distance(x_plan, velocities, T)
+                d_safe = config.d_safe if config.collisions else 0.0
+                if planned_min >= d_safe:
+                    self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(self.systems)}
+                    self._stream_setpoints()
+                    self._last_setpoints = self.clock.now()
+                    plan_sent = True
+                else:
+                    self.outcome.plans_refused += 1
+                    self.stop_all()
+                    self.event(f"{phase}: plan refused, its segments come {planned_min:.3f} m close "
+                               f"(D_safe {d_safe:g} m); all vehicles told to stop")
+            solve_sim = solve_wall * self.clock.speedup
+            solve_est = solve_sim if k == 0 else 0.7 * solve_est + 0.3 * solve_sim
+            row = HorizonRow(
+                phase=phase, index=k, time=now - start, error_rms=erms, error_max=emax,
+                least_separation=self._window_min, planned_min_distance=planned_min,
+                solve_time=solve_wall, compensation=solve_est, heard=len(self.fleet.heard(now)),
+                fix_age_max=float(ages.max()), plan_sent=plan_sent,
+            )
+            self.outcome.rows.append(row)
+            if self._on_horizon:
+                self._on_horizon(row)
+            next_plan = max(next_plan + T, self.clock.now())
+        self.stop_all()
+        self.event(f"{phase}: not reached within {max_horizons} horizons")
+        return False
+
+    def stage(self) -> None:
+        """Fly to the scenario's starts, each vehicle to the nearest free start (collision free)."""
+        starts = np.asarray(self.scenario.starts, dtype=float)
+        a = assign_targets(self.fleet.positions(), starts, "optimal")
+        tol = self.options.stage_tolerance
+        if rms_error(self.fleet.positions(), starts[a.slots]) < tol:
+            self.event("vehicles already at their starts")
+            return
+        self.event("staging: flying to the scenario's starts")
+        cfg = self.scenario.controller
+        if not self.fly_rhc(starts[a.slots], cfg, tol, "stage", max(60, cfg.max_horizons)):
+            raise MissionError(f"staging: the vehicles did not reach the scenario's starts (RMS tolerance {tol:g} m)")
+
+    def reconfigure(self) -> None:
+        sc = self.scenario
+        x = self.fleet.positions()
+        fixed = {sc.leader: sc.leader_slot} if sc.leader_slot is not None else None
+        a = assign_targets(x, sc.slots, sc.assignment, fixed=fixed, seed=sc.seed)
+        targets = np.asarray(sc.slots)[a.slots]
+        self.outcome.assignment, self.outcome.targets = a.slots, targets
+        self.event(f"assignment ({a.method}): slots {' '.join(map(str, a.one_based()))}, total {a.total:.2f} m")
+        tol = self.options.tolerance if self.options.tolerance is not None else sc.controller.error_tolerance
+        horizons = self.options.max_horizons or max(30, sc.controller.max_horizons)
+        self.outcome.reconfigure_started = self.clock.now() - self.t0
+        reached = self.fly_rhc(targets, sc.controller, tol, "reconfigure", horizons)
+        self.outcome.reconfigure_ended = self.clock.now() - self.t0
+        self.outcome.reached = reached
+        if reached:
+            self.outcome.time_to_formation = self.outcome.reconfigure_ended - self.outcome.reconfigure_started - self.options.hold
+
+    def finish(self) -> None:
+        if self.options.land:
+            now = self.clock.now()
+            self._velocity = {}
+            for s in self.systems:
+                self.tracker.send(s, commands.set_mode(LAND), now)
+            self.event("landing")
+            landed = self.wait_until(lambda: all(not v.armed for v in self.fleet.vehicles.values()), 90.0)
+            self.event("all vehicles landed and disarmed" if landed else "not every vehicle disarmed within 90 s of LAND")
+        else:
+            self.stop_all()
+            self.pump(0.3)
+            self.event("holding: setpoints stop, the vehicles hover on their guided timeout")
+            self._velocity = {}
+
+    def fly(self) -> FlightOutcome:
+        """Every phase in order; a :class:`MissionError` ends the flight with ``outcome.failure`` set."""
+        try:
+            with threadpool_limits(limits=1):
+                self.discover()
+                self.take_off()
+                if self.options.stage:
+                    self.stage()
+                self.reconfigure()
+                self.finish()
+        except MissionError as exc:
+            self.outcome.failure = str(exc)
+            self.event(f"failed: {exc}")
+            if self._velocity:
+                self.stop_all()
+        return self.outcome
+
+
+def _planned_min_distance(x: np.ndarray, velocities: np.ndarray, T: float) -> float:
+    least = math.inf
+    for v in velocities:
+        least = min(least, pairwise_extremes(x, v, T)[0])
+        x = x + T * v
+    return least
+
+
+def rms_error(positions: np.ndarray, targets: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((positions - targets) ** 2, axis=1))))
+
+
+def _ids(systems: list[int]) -> str:
+    return ", ".join(map(str, systems))
+
+
+__all__ = ["FlightOutcome", "GroundStation", "HorizonRow", "MissionError", "StationOptions"]
