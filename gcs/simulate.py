@@ -8,6 +8,10 @@ folder, ``gcs.plots`` draws the figures, ``gcs.cli.simulate`` is the command):
 * :func:`run_simulation` assigns the targets (the leader pinned to ``leader_slot`` when the
   scenario fixes it), flies the vehicles there with :func:`gcs.rhc.run_rhc` (perfect model)
   and returns a :class:`SimulationResult` with everything the outputs need.
+* :attr:`SimulationResult.breaches` re-checks the flown path against the limits, exactly and
+  from the positions alone (:func:`gcs.safety.find_breaches`), independently of the
+  controller's own check: a run with a breach fails (``formation simulate`` exits 1) even when
+  it reached the formation.
 
 Between two applied steps every vehicle flies a straight segment at constant velocity
 (eq. (28) with the input held, eq. (29)), so :func:`sample_positions` interpolates linearly and
@@ -19,6 +23,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -28,6 +33,7 @@ from .errors import UserError
 from .optim import ALGORITHMS, get_optimizer
 from .rhc import RHCResult, VehicleModel, formation_errors, run_rhc
 from .rhc.controller import TABLE9_PARAMS
+from .safety import Breach, SafetyVerdict, check_trajectory, find_breaches
 from .scenario import Scenario
 
 SAMPLES_PER_STEP = 20
@@ -191,6 +197,22 @@ class SimulationResult:
         """Per obstacle, the least distance from any vehicle's path to its centre (m), exact."""
         return obstacle_clearances(self.rhc.trajectory, self.scenario.obstacles)
 
+    @cached_property
+    def safety(self) -> SafetyVerdict:
+        """The flown path against D_safe and the keep-outs, recomputed from the trajectory."""
+        c = self.scenario.controller
+        return check_trajectory(self.rhc.trajectory, c.horizon, c.d_safe, self.scenario.obstacles)
+
+    @cached_property
+    def breaches(self) -> list[Breach]:
+        """Every breach of D_safe or of a keep-out along the flown path (empty: safe)."""
+        c = self.scenario.controller
+        return find_breaches(self.rhc.trajectory, c.horizon, c.d_safe, self.scenario.obstacles)
+
+    @property
+    def safe(self) -> bool:
+        return not self.breaches
+
 
 # ----------------------------------------------------------------------------- geometry
 def sample_positions(trajectory: np.ndarray, per_step: int = SAMPLES_PER_STEP) -> tuple[np.ndarray, np.ndarray]:
@@ -270,6 +292,11 @@ def run_simulation(scenario: Scenario, overrides: dict[str, Any] | None = None) 
         wall_time=time.perf_counter() - t0,
         overrides=dict(overrides or {}),
     )
+
+
+def breach_lines(result: SimulationResult) -> list[str]:
+    """One ``SAFETY BREACH ...`` line per breach of the flown path (the command's exit code 1)."""
+    return [f"SAFETY BREACH: {b.describe()}" for b in result.breaches]
 
 
 def not_reached_message(result: SimulationResult) -> str:

@@ -8,7 +8,10 @@ of the folder that are not in this list are never touched):
   penalties), ``penalty`` (the eq. (20) penalty part), ``error_max_m``/``error_rms_m`` (max and
   RMS over vehicles of ``|x_i − target_i|`` after the horizon), ``relative_error_rms_m`` (RMS
   of the eq. (16) leader-relative errors), ``min_distance_m``/``max_distance_m`` (least and
-  greatest pairwise distance during the horizon's segments, exact), ``compute_time_ms``.
+  greatest pairwise distance during the horizon's segments, exact), ``compute_time_ms``,
+  ``safety`` (``ok``: the optimizer's plan passed the hard D_safe check; ``modified``: it was
+  refused and replaced by a safe one; ``unsafe``: no safe plan existed) and
+  ``proposed_min_distance_m`` (the least distance the optimizer's own plan would have flown).
 * ``trajectory.csv`` — long format: ``step`` (0 = start), ``time_s``, ``vehicle`` (1-based),
   ``x_m``, ``y_m``, ``z_m``.
 * ``inputs.csv`` — the applied inputs: ``step`` (0-based; input ``step`` flies trajectory step
@@ -16,8 +19,10 @@ of the folder that are not in this list are never touched):
   one column per input component with its unit (``roll_rad``, ``pitch_rad``, ``yaw_rad``,
   ``v_B_mps`` for the attitude model; ``vx_mps``, ``vy_mps``, ``vz_mps`` for the velocity model, the
   velocity flown, i.e. the decision scaled down to the speed limit).
-* ``summary.json`` — totals, assignment (1-based), settings, scenario name, seed, versions;
-  non-finite numbers (e.g. ``d_com = inf``) are written as ``null``.
+* ``summary.json`` — totals, ``safety`` (the flown path re-checked against D_safe and the
+  keep-outs: ``ok``, every breach with its vehicles, interval, least distance; plans refused),
+  assignment (1-based), settings, scenario name, seed, versions; non-finite numbers (e.g.
+  ``d_com = inf``) are written as ``null``.
 * ``summary.md`` — the same for a human, with the per-horizon table.
 * ``trajectories_3d.png``, ``inputs.png``, ``distances.png``, ``convergence.png`` — see
   :mod:`gcs.plots`.
@@ -65,12 +70,14 @@ HORIZON_COLUMNS: tuple[tuple[str, str], ...] = (
     ("min_distance_m", "min dist (m)"),
     ("max_distance_m", "max dist (m)"),
     ("compute_time_ms", "compute (ms)"),
+    ("safety", "plan"),
+    ("proposed_min_distance_m", "proposed min (m)"),
 )
 """``(CSV column, terminal header)`` of the per-horizon table, in order."""
 
 
 # ----------------------------------------------------------------------------- tables
-def horizon_rows(result: SimulationResult) -> list[dict[str, float | int]]:
+def horizon_rows(result: SimulationResult) -> list[dict[str, float | int | str]]:
     """The per-horizon table: one dict per horizon, keys = :data:`HORIZON_COLUMNS`' CSV names."""
     return [
         {
@@ -84,6 +91,8 @@ def horizon_rows(result: SimulationResult) -> list[dict[str, float | int]]:
             "min_distance_m": float(r.min_distance),
             "max_distance_m": float(r.max_distance),
             "compute_time_ms": 1e3 * float(r.compute_time),
+            "safety": r.safety,
+            "proposed_min_distance_m": float(r.proposed_min_distance),
         }
         for r in result.rhc.horizons
     ]
@@ -181,7 +190,28 @@ def summary_dict(result: SimulationResult) -> dict[str, Any]:
             "total_compute_time_s": rhc.total_compute_time,
             "wall_time_s": result.wall_time,
         },
+        "safety": safety_dict(result),
         "versions": versions(),
+    }
+
+
+def safety_dict(result: SimulationResult) -> dict[str, Any]:
+    """``summary.json``'s ``safety``: the flown path re-checked exactly against the limits."""
+    c, v, rhc = result.scenario.controller, result.safety, result.rhc
+    return {
+        "ok": result.safe,
+        "d_safe_m": c.d_safe,
+        "least_separation_m": _finite(v.least_distance),
+        "least_separation_vehicles": None if v.pair is None else [v.pair[0] + 1, v.pair[1] + 1],
+        "least_separation_time_s": v.time,
+        "least_obstacle_clearance_m": _finite(v.obstacle_clearance),
+        "breach_count": len(result.breaches),
+        "breaches": [b.as_dict() for b in result.breaches],
+        "plans_refused": rhc.refused_plans,
+        "plans_unsafe": rhc.unsafe_plans,
+        "note": "exact over the straight segments, recomputed from the trajectory; a breach is an "
+                "interval where two vehicles were closer than D_safe or a vehicle was within "
+                "radius + D_safe/2 of an obstacle's centre",
     }
 
 
@@ -189,6 +219,10 @@ def totals_lines(result: SimulationResult) -> list[str]:
     """The run's totals as short lines (terminal and ``summary.md``)."""
     sc, c, rhc, a = result.scenario, result.scenario.controller, result.rhc, result.assignment
     lines = []
+    if result.breaches:
+        lines.append(f"SAFETY: {len(result.breaches)} breach{'es' if len(result.breaches) != 1 else ''} "
+                     f"of the limits (least separation {result.safety.least_distance:.4g} m < D_safe "
+                     f"{c.d_safe:g} m or a keep-out entered): this run is a failure")
     if result.converged:
         lines.append(f"converged: yes, time to formation {rhc.time_to_formation:g} s "
                      f"({len(rhc.horizons)} horizons), final RMS error {result.final_error_rms:.3g} m "
@@ -198,12 +232,20 @@ def totals_lines(result: SimulationResult) -> list[str]:
                      f"{result.final_error_rms:.3g} m > tolerance {c.error_tolerance:g} m")
     lines.append(f"distance flown {rhc.distance_flown:.2f} m vs straight-line lower bound "
                  f"{rhc.straight_line_distance:.2f} m (ratio {result.distance_ratio:.3f})")
+    least = result.safety.least_distance  # recomputed from the flown path
+    below = " < D_safe: BREACH" if least < c.d_safe else ""
     if c.collisions:
-        lines.append(f"least separation {rhc.least_separation:.3f} m (D_safe {c.d_safe:g} m), "
-                     f"greatest {rhc.greatest_separation:.3f} m (D_com {c.d_com:g} m)")
+        lines.append(f"least separation {least:.4g} m (D_safe {c.d_safe:g} m{below}), "
+                     f"greatest {rhc.greatest_separation:.4g} m (D_com {c.d_com:g} m)")
+    elif c.d_safe > 0:
+        lines.append(f"least separation {least:.4g} m (D_safe {c.d_safe:g} m{below}, enforced by the check; "
+                     f"collision penalties off), greatest {rhc.greatest_separation:.4g} m")
     else:
-        lines.append(f"least separation {rhc.least_separation:.3f} m, greatest "
-                     f"{rhc.greatest_separation:.3f} m (collision penalties off)")
+        lines.append(f"least separation {least:.4g} m, greatest "
+                     f"{rhc.greatest_separation:.4g} m (collision penalties off, D_safe 0)")
+    if rhc.refused_plans or rhc.unsafe_plans:
+        lines.append(f"plans refused by the D_safe check: {rhc.refused_plans} of {len(rhc.horizons)} "
+                     f"(replaced by safe ones), horizons with no safe plan: {rhc.unsafe_plans}")
     for k, (ob, d) in enumerate(zip(sc.obstacles, result.obstacle_clearances())):
         lines.append(f"obstacle {k + 1}: closest path {d:.3f} m from its centre (radius {ob.radius:g} m, "
                      f"clearance {d - ob.radius:.3f} m)")
@@ -223,10 +265,13 @@ def summary_markdown(result: SimulationResult) -> str:
     out.append(f"{sc.n_vehicles} vehicles, leader {sc.leader + 1}, seed {sc.seed}"
                + (f", overrides: {result.overrides}" if result.overrides else ""))
     out += [""] + [f"- {line}" for line in totals_lines(result)] + [""]
+    if result.breaches:
+        out += ["## Safety breaches", ""] + [f"- SAFETY BREACH: {b.describe()}" for b in result.breaches] + [""]
     out.append("| " + " | ".join(h for _, h in HORIZON_COLUMNS) + " |")
     out.append("|" + "---|" * len(HORIZON_COLUMNS))
     for row in horizon_rows(result):
-        out.append("| " + " | ".join(f"{row[k]:.4g}" if k != "horizon" else str(row[k]) for k, _ in HORIZON_COLUMNS) + " |")
+        out.append("| " + " | ".join(f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k])
+                                     for k, _ in HORIZON_COLUMNS) + " |")
     v = versions()
     out += ["", "Versions: " + ", ".join(f"{k} {val}" for k, val in v.items()), ""]
     return "\n".join(out)

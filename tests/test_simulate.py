@@ -322,3 +322,72 @@ def test_the_command_exits_1_when_the_formation_is_not_reached(monkeypatch, caps
                                    "--out", str(tmp_path))
     assert code == 1 and "formation not reached within 1 horizon" in err
     assert json.loads((tmp_path / "summary.json").read_text())["totals"]["converged"] is False
+
+
+# ----------------------------------------------------------------------------- safety
+CROSSING = """
+name = "crossing-pair"
+description = "two vehicles whose straight paths meet at the origin at the same moment"
+seed = 5
+leader = 1
+leader_slot = 1
+starts = [[-10.0, 0.0, 10.0], [0.0, -10.0, 10.0]]
+targets = [[10.0, 0.0, 10.0], [0.0, 10.0, 10.0]]
+
+[controller]
+model = "velocity"
+collisions = false          # no penalty: only the hard D_safe check keeps them apart
+d_safe = 2.0
+pop_size = 30
+generations = 30
+error_tolerance = 0.1
+max_horizons = 12
+
+[controller.input_bounds]
+speed = [-8.0, 8.0]
+"""
+
+
+def crossing_file(tmp_path: Path) -> Path:
+    path = tmp_path / "crossing.toml"
+    path.write_text(CROSSING)
+    return path
+
+
+def test_a_breach_fails_the_run_even_when_the_formation_is_reached(monkeypatch, capsys, tmp_path):
+    import dataclasses
+
+    import gcs.rhc.controller as controller_module
+
+    real = controller_module.check_plan
+    monkeypatch.setattr(controller_module, "check_plan",  # the controller's check disabled
+                        lambda *a, **k: dataclasses.replace(real(*a, **k), ok=True, no_worse=True))
+    out = tmp_path / "out"
+    code, stdout, err = run_formation(monkeypatch, capsys, "simulate", str(crossing_file(tmp_path)), "--out", str(out))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["totals"]["converged"] is True  # it got there ...
+    assert code == 1  # ... but it broke D_safe on the way
+    lines = [ln for ln in err.splitlines() if ln.startswith("SAFETY BREACH")]
+    assert lines and all("vehicles 1 and 2" in ln and "< D_safe 2 m" in ln for ln in lines), err
+    least, _ = exact_pair_extremes(trajectory_from_csv(out / "trajectory.csv"))
+    assert least < 2.0
+    safety = summary["safety"]
+    assert safety["ok"] is False and safety["breach_count"] == len(lines) == len(safety["breaches"])
+    assert safety["least_separation_m"] == pytest.approx(least, abs=1e-9)
+    b = safety["breaches"][0]
+    assert b["vehicles"] == [1, 2] and b["distance_m"] == pytest.approx(least, abs=1e-9)
+    assert b["start_s"] <= b["time_s"] <= b["end_s"] and b["limit_m"] == 2.0
+    assert "SAFETY BREACH" in (out / "summary.md").read_text()
+
+
+def test_with_the_check_the_crossing_run_is_safe(monkeypatch, capsys, tmp_path):
+    out = tmp_path / "out"
+    code, stdout, err = run_formation(monkeypatch, capsys, "simulate", str(crossing_file(tmp_path)), "--out", str(out))
+    assert code == 0 and "SAFETY BREACH" not in err + stdout, err
+    least, _ = exact_pair_extremes(trajectory_from_csv(out / "trajectory.csv"))
+    assert least >= 2.0
+    assert min(sampled_pair_distances(trajectory_from_csv(out / "trajectory.csv")).min(), least) >= 2.0
+    safety = json.loads((out / "summary.json").read_text())["safety"]
+    assert safety["ok"] is True and safety["breaches"] == [] and safety["plans_refused"] >= 1
+    rows = read_csv(out / "horizons.csv")
+    assert any(r["safety"] == "modified" and float(r["proposed_min_distance_m"]) < 2.0 for r in rows)

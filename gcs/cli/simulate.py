@@ -1,8 +1,10 @@
 """``formation simulate SCENARIO``: fly a scenario with the RHC and a perfect model (no MAVLink).
 
 Mounted by ``gcs.cli`` as ``app.command("simulate")(simulate)``. Exit codes: 0 when the
-formation was reached, 1 when it was not within the horizons (final line says so), 2 for bad
-input (the ``UserError`` path of ``gcs.cli.main``).
+formation was reached safely; 1 when it was not within the horizons (final line says so) or
+when the flown path broke D_safe or an obstacle's keep-out (one ``SAFETY BREACH`` line per
+breach on stderr, even if the formation was reached); 2 for bad input (the ``UserError`` path
+of ``gcs.cli.main``).
 """
 
 from __future__ import annotations
@@ -49,13 +51,15 @@ def simulate(
     compute time) and the totals. Writes into --out: horizons.csv, trajectory.csv, inputs.csv,
     summary.json, summary.md, trajectories_3d.png, inputs.png, distances.png, convergence.png.
 
-    Exit code 0 when the formation was reached, 1 when it was not, 2 on bad input.
+    Exit code 0 when the formation was reached without a breach of D_safe; 1 when it was not
+    reached or the flown path broke D_safe or an obstacle keep-out (SAFETY BREACH lines on
+    stderr); 2 on bad input.
     """
     from rich.console import Console
     from rich.table import Table
 
     from gcs.scenario import load_scenario
-    from gcs.simulate import apply_overrides, not_reached_message, run_simulation
+    from gcs.simulate import apply_overrides, breach_lines, not_reached_message, run_simulation
     from gcs.simulation_report import HORIZON_COLUMNS, horizon_rows, totals_lines, write_results
 
     base = load_scenario(scenario)
@@ -84,13 +88,17 @@ def simulate(
         for _, header in HORIZON_COLUMNS:
             table.add_column(header, justify="right")
         for row in horizon_rows(result):
-            table.add_row(*(str(row[k]) if k == "horizon" else f"{row[k]:.4g}" for k, _ in HORIZON_COLUMNS))
+            table.add_row(*(f"{row[k]:.4g}" if isinstance(row[k], float) else str(row[k]) for k, _ in HORIZON_COLUMNS))
         stdout.print(table)
         for line in totals_lines(result):
             stdout.print(line, highlight=False)
         stdout.print(f"results in {folder}/", highlight=False)
+    breaches = breach_lines(result)
+    for line in breaches:
+        err.print(line, highlight=False, markup=False, soft_wrap=True)  # one line each, never wrapped
     if not result.converged:
         err.print(not_reached_message(result), highlight=False)
+    if breaches or not result.converged:
         raise typer.Exit(1)
     if quiet:
         stdout.print(f"formation reached in {result.rhc.time_to_formation:g} s; results in {folder}/", highlight=False)

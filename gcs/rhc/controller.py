@@ -15,6 +15,21 @@ its own target, stopping on it, as far as the bounds allow; for ``p > 1`` from e
 state), both clipped into the box. The optimizer keeps its best member, so a horizon's
 solution is never worse than its warm start.
 
+Safety (hard, :mod:`gcs.safety`): the optimizer's best plan is used only if its applied
+segments keep every pair at least ``d_safe`` apart and every vehicle out of every obstacle's
+keep-out (exactly, :func:`gcs.safety.check_plan`; ``d_safe`` is the config's, whether the
+``collisions`` penalties are on or not; 0 switches the pair check off). Otherwise it is
+refused and replaced by the cheapest (eq. (20)) candidate that passes: the plan with the
+vehicles involved slowed down or stopped (:func:`gcs.safety.yield_scales`), the whole plan
+scaled down (to 0: holding still, which keeps the current distances), the warm-start rows, the
+best members of the optimizer's last generation. :attr:`HorizonPlan.safety` says which
+happened; when the vehicles already start closer than ``d_safe`` no plan can be safe: the
+returned one brings no pair closer, and ``HorizonPlan.safe`` is False (the caller must check).
+
+Threads: BLAS (the optimizer's matrix products) is limited to ``blas_threads`` threads while
+planning (threadpoolctl): a multi-threaded BLAS on a shared CPU loses time to the threads'
+synchronisation whenever another process holds a core (``formation bench rhc --load``).
+
 Formation error (reported per horizon, and the termination test): the absolute error
 ``|x_i − target_i|`` of each vehicle with respect to its assigned target, summarised by its
 maximum and its RMS over the vehicles (``sqrt(mean |x_i − target_i|²)``). The leader-relative
@@ -26,6 +41,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -35,8 +51,10 @@ from gcs.errors import UserError
 from gcs.optim import get_optimizer
 from gcs.optim.base import OptimizeResult
 
+from gcs.safety import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
+
 from .cost import HorizonCost, Obstacle, pairwise_extremes
-from .model import InputBounds, Interval, VehicleModel, make_model
+from .model import AttitudeModel, InputBounds, Interval, VehicleModel, VelocityModel, make_model
 
 Seed = int | np.random.Generator | None
 
@@ -77,6 +95,9 @@ class RHCConfig:
     """Seed each horizon's population with the shifted previous plan and the straight-at-target
     inputs (ours; the paper does not say). False: a uniform initial population, as a plain
     reading of the paper."""
+    blas_threads: int | None = 1
+    """Threads BLAS may use while planning (threadpoolctl); None: leave the libraries' setting.
+    One keeps a horizon's time steady when other processes share the CPU (ours)."""
 
     def __post_init__(self) -> None:
         if self.optimizer_params is None:
@@ -95,6 +116,8 @@ class RHCConfig:
             raise UserError(f"penalty_weight must be non-negative, got {self.penalty_weight}")
         if int(self.generations) < 1 or int(self.max_horizons) < 1 or int(self.pop_size) < 4:
             raise UserError("generations and max_horizons must be >= 1 and pop_size >= 4")
+        if self.blas_threads is not None and (isinstance(self.blas_threads, bool) or int(self.blas_threads) < 1):
+            raise UserError(f"blas_threads must be None or a positive integer, got {self.blas_threads!r}")
         if not self.error_tolerance > 0:
             raise UserError(f"error_tolerance must be positive, got {self.error_tolerance}")
         if self.state_bounds is not None:
@@ -107,17 +130,47 @@ class RHCConfig:
         return make_model(self.model, self.input_bounds)
 
 
+SAFETY_OK, SAFETY_MODIFIED, SAFETY_UNSAFE = "ok", "modified", "unsafe"
+"""Values of :attr:`HorizonPlan.safety`."""
+
+
 @dataclass
 class HorizonPlan:
-    """One planning step: the ``p`` planned inputs of every vehicle, ``(p, N, d)``."""
+    """One planning step: the ``p`` planned inputs of every vehicle, ``(p, N, d)``.
+
+    Check :attr:`safe` before flying it: False only when the vehicles already start closer than
+    ``d_safe`` (or inside a keep-out); the plan then brings no pair closer than it is."""
 
     inputs: np.ndarray
     cost: float
+    """Eq. (20) of :attr:`inputs` (the optimizer's best cost unless the plan was refused)."""
     tracking: float
     penalty: float
     compute_time: float
-    """Seconds spent in the optimisation (``time.perf_counter``)."""
+    """Seconds spent planning (``time.perf_counter``): the optimisation and the safety check."""
     result: OptimizeResult
+    """The optimizer's run; ``result.x`` is its best plan, which may have been refused."""
+    verdict: SafetyVerdict
+    """:func:`gcs.safety.check_plan` of the applied steps of :attr:`inputs` (the least planned
+    distance, its pair and step, obstacle clearance)."""
+    proposed: SafetyVerdict
+    """The same for the optimizer's best plan."""
+    safety: str
+    """``ok``: the optimizer's plan passed; ``modified``: it was refused and replaced by a safe
+    one (:attr:`fallback`); ``unsafe``: no plan can be safe from these positions."""
+    refused: bool
+    """The optimizer's best plan failed the check and is not :attr:`inputs`."""
+    fallback: str = ""
+    """What replaced a refused plan: ``yield`` (vehicles involved slowed or stopped),
+    ``scaled 0.5`` ..., ``hold`` (every vehicle stopped), ``straight``, ``previous``,
+    ``population k``; empty when not refused."""
+    check_time: float = 0.0
+    """Seconds of the safety check and fallback (part of :attr:`compute_time`)."""
+
+    @property
+    def safe(self) -> bool:
+        """The plan keeps every limit all along its applied steps."""
+        return self.verdict.ok
 
 
 @dataclass
@@ -145,6 +198,14 @@ class HorizonRecord:
     """Applied inputs ``(m, N, d)``."""
     positions: np.ndarray
     """Positions ``(N, 3)`` after the horizon."""
+    safety: str = SAFETY_OK
+    """:attr:`HorizonPlan.safety` of the plan flown."""
+    refused: bool = False
+    """The optimizer's plan was refused by the safety check."""
+    planned_min_distance: float = math.inf
+    """Least pairwise distance along the applied segments of the plan, as checked (exact)."""
+    proposed_min_distance: float = math.inf
+    """... and of the optimizer's own plan (below ``d_safe`` when it was refused for it)."""
 
 
 @dataclass
@@ -168,6 +229,10 @@ class RHCResult:
     greatest_separation: float
     """Greatest pairwise distance over the whole run (exact)."""
     total_compute_time: float
+    refused_plans: int = 0
+    """Horizons whose optimizer plan the safety check refused (and replaced)."""
+    unsafe_plans: int = 0
+    """Horizons that started with a limit already broken (no safe plan existed)."""
 
     @property
     def final_error_rms(self) -> float:
@@ -211,6 +276,99 @@ def shift_solution(previous: np.ndarray, m: int) -> np.ndarray:
     return previous[idx]
 
 
+_THREADPOOLS: Any = None
+
+
+def blas_limit(threads: int | None) -> AbstractContextManager[Any]:
+    """A context limiting BLAS to ``threads`` threads (None: a no-op), through one threadpoolctl
+    controller made on first use (about 20 µs to enter, against about 1 ms for a fresh
+    ``threadpool_limits``, which looks the libraries up again each time)."""
+    if threads is None:
+        return nullcontext()
+    global _THREADPOOLS
+    if _THREADPOOLS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _THREADPOOLS = ThreadpoolController()
+    return _THREADPOOLS.limit(limits=int(threads), user_api="blas")
+
+
+def scale_inputs(model: VehicleModel, U: np.ndarray, scales: np.ndarray | float, dt: float) -> np.ndarray:
+    """Inputs ``(..., N, d)`` whose velocities are those of ``U`` times ``scales`` (per vehicle,
+    broadcast against ``(..., N)``; factors in [0, 1]), inside the box as far as it allows."""
+    U = np.asarray(U, dtype=float)
+    k = np.broadcast_to(np.asarray(scales, dtype=float), U.shape[:-1])
+    if isinstance(model, AttitudeModel):  # v = v_B R e_z: scale the speed, keep the attitude
+        out = U.copy()
+        out[..., 3] *= k
+    elif isinstance(model, VelocityModel):
+        out = model.velocity(U) * k[..., None]
+    else:
+        out = model.straight_to(dt * k[..., None] * model.velocity(U), dt)
+    box = model.bounds()
+    return np.clip(out, box[:, 0], box[:, 1])
+
+
+def _best_of_generation(store: dict[str, np.ndarray], count: int) -> list[np.ndarray]:
+    """The ``count`` cheapest members of the last generation the optimizer evaluated."""
+    X, c = store.get("X"), store.get("costs")
+    if X is None or c is None:
+        return []
+    order = np.argsort(c, kind="stable")[:count]
+    return [X[i] for i in order]
+
+
+def _safe_plan(
+    best: np.ndarray,
+    x0: np.ndarray,
+    leader: int,
+    cost: HorizonCost,
+    model: VehicleModel,
+    config: RHCConfig,
+    obstacles: Sequence[Obstacle],
+    extra: Sequence[tuple[str, np.ndarray]],
+) -> tuple[np.ndarray, SafetyVerdict, SafetyVerdict, str, float]:
+    """The plan to fly: ``best`` if it passes the check, else the cheapest candidate that does
+    (module docstring); returns ``(inputs, verdict, best's verdict, fallback name, its cost)``."""
+    T, m, d_safe = float(config.horizon), int(config.m), float(config.d_safe)
+
+    def verdict(U: np.ndarray) -> SafetyVerdict:
+        return check_plan(x0, model.velocity(U[:m]), T, d_safe, obstacles, margin=ACCEPT_MARGIN)
+
+    proposed = verdict(best)
+    if proposed.no_worse:
+        return best, proposed, proposed, "", math.nan
+    n = x0.shape[0]
+    priority = [leader] + [i for i in range(n) if i != leader]  # the leader has the right of way
+
+    def yielded(U: np.ndarray) -> np.ndarray:
+        factors = yield_scales(x0, model.velocity(U[:m]), T, d_safe, obstacles, priority=priority)
+        return scale_inputs(model, U, factors[None, :], T)
+
+    candidates: list[tuple[str, np.ndarray]] = [("yield", yielded(best))]
+    candidates += [(f"scaled {k:g}", scale_inputs(model, best, k, T)) for k in FALLBACK_SCALES]
+    candidates.append(("hold", scale_inputs(model, best, 0.0, T)))
+    candidates += list(extra)
+    candidates += [(f"{name} yield", yielded(U)) for name, U in extra if name in ("straight", "previous")]
+    X = np.stack([U.reshape(-1) for _, U in candidates])
+    costs = cost(X)
+    verdicts = [verdict(U) for _, U in candidates]
+    passing = [i for i, v in enumerate(verdicts) if v.no_worse]
+    if passing:
+        i = min(passing, key=lambda k: (costs[k], k))
+    else:  # nothing can hold still (a speed range without 0): the widest margin left
+        i = max(range(len(candidates)),
+                key=lambda k: min(verdicts[k].least_distance - d_safe, verdicts[k].obstacle_clearance))
+    return candidates[i][1], verdicts[i], proposed, candidates[i][0], float(costs[i])
+
+
+FALLBACK_SCALES = (0.75, 0.5, 0.25, 0.1)
+"""Factors by which a refused plan is scaled down whole (besides 0: holding still)."""
+
+POPULATION_CANDIDATES = 8
+"""Best members of the optimizer's last generation tried when its best plan is refused."""
+
+
 def plan_horizon(
     positions: np.ndarray,
     targets: np.ndarray,
@@ -225,8 +383,8 @@ def plan_horizon(
     """One RHC step (Fig. 9): optimise the ``p`` next inputs of every vehicle from ``positions``.
 
     ``previous`` is the last plan's ``(p, N, d)`` inputs, shifted by ``config.m`` for the warm
-    start. Returns the full plan; apply its first ``config.m`` steps (``model.velocity`` turns
-    them into world velocities).
+    start. Returns the full plan, checked (module docstring, "Safety"); apply its first
+    ``config.m`` steps (``model.velocity`` turns them into world velocities) if ``plan.safe``.
     """
     x0 = _check_positions("positions", positions)
     tg = _check_positions("targets", targets, x0.shape[0])
@@ -246,19 +404,41 @@ def plan_horizon(
         if prev.shape != (p, n, d):
             raise UserError(f"previous plan must have shape {(p, n, d)}, got {prev.shape}")
         rows.insert(0, shift_solution(prev, int(config.m)))
-    init = np.clip(np.stack([r.reshape(-1) for r in rows]), bounds[:, 0], bounds[:, 1]) if config.warm_start else None
+    clipped = [np.clip(r.reshape(-1), bounds[:, 0], bounds[:, 1]) for r in rows]
+    init = np.stack(clipped) if config.warm_start else None
     optimizer = get_optimizer(config.optimizer, pop_size=int(config.pop_size), **dict(config.optimizer_params))
+    last: dict[str, np.ndarray] = {}
+
+    def objective(X: np.ndarray) -> np.ndarray:
+        costs = cost(X)
+        last["X"], last["costs"] = X, costs
+        return costs
+
     t0 = time.perf_counter()
-    res = optimizer.minimize(cost, bounds, generations=int(config.generations), seed=rng, init=init)
-    elapsed = time.perf_counter() - t0
-    best = res.x[None, :]
+    with blas_limit(config.blas_threads):
+        res = optimizer.minimize(objective, bounds, generations=int(config.generations), seed=rng, init=init)
+    t1 = time.perf_counter()
+    best = res.x.reshape(p, n, d)
+    extra = [("straight" if k == len(rows) - 1 else "previous", r.reshape(p, n, d)) for k, r in enumerate(clipped)]
+    extra += [(f"population {k + 1}", x.reshape(p, n, d))
+              for k, x in enumerate(_best_of_generation(last, POPULATION_CANDIDATES))]
+    inputs, verdict, proposed, fallback, chosen_cost = _safe_plan(best, x0, int(leader), cost, model, config, obstacles, extra)
+    refused = inputs is not best
+    t2 = time.perf_counter()
+    flat = inputs.reshape(1, -1)
     return HorizonPlan(
-        inputs=res.x.reshape(p, n, d),
-        cost=float(res.cost),
-        tracking=float(cost.tracking(best)[0]),
-        penalty=float(cost.penalty(best)[0]),
-        compute_time=elapsed,
+        inputs=inputs,
+        cost=float(res.cost) if not refused else chosen_cost,
+        tracking=float(cost.tracking(flat)[0]),
+        penalty=float(cost.penalty(flat)[0]),
+        compute_time=t2 - t0,
         result=res,
+        verdict=verdict,
+        proposed=proposed,
+        safety=SAFETY_UNSAFE if not verdict.ok else (SAFETY_MODIFIED if refused else SAFETY_OK),
+        refused=refused,
+        fallback=fallback,
+        check_time=t2 - t1,
     )
 
 
@@ -345,7 +525,8 @@ def run_rhc(
             index=k, time=(len(traj) - 1) * T, cost=plan.cost, penalty=plan.penalty,
             error_max=emax, error_rms=erms, relative_error_rms=erel,
             min_distance=seg_min, max_distance=seg_max, compute_time=plan.compute_time,
-            inputs=np.stack(used), positions=x.copy(),
+            inputs=np.stack(used), positions=x.copy(), safety=plan.safety, refused=plan.refused,
+            planned_min_distance=plan.verdict.least_distance, proposed_min_distance=plan.proposed.least_distance,
         ))
     trajectory = np.stack(traj)
     d = ctl.model.input_dim
@@ -366,4 +547,6 @@ def run_rhc(
         least_separation=float(least),
         greatest_separation=float(greatest),
         total_compute_time=float(sum(r.compute_time for r in records)),
+        refused_plans=sum(r.refused for r in records),
+        unsafe_plans=sum(r.safety == SAFETY_UNSAFE for r in records),
     )
