@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from gcs.assignment import assign_targets
 from gcs.rhc import RecedingHorizonController, RHCConfig
-from gcs.rhc.cost import pairwise_extremes
+from gcs.safety import check_plan
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import GUIDED, LAND, MAV
@@ -377,10 +377,16 @@ class GroundStation:
                 x_plan = self.fleet.positions(now + solve_est)
                 plan = ctl.plan(x_plan)
                 solve_wall = time.perf_counter() - t_solve
-                velocities = ctl.model.velocity(plan.inputs[: config.m])
-                planned_min = _planned_min_distance(x_plan, velocities, T)
-                d_safe = config.d_safe if config.collisions else 0.0
-                if planned_min >= d_safe:
+                velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
+                # The check between the planner and the wire: exactly what will be sent.
+                verdict = check_plan(x_plan, velocities, T, config.d_safe if config.collisions else 0.0,
+                                     sc.obstacles)
+                planned_min = verdict.least_distance
+                if plan.refused:
+                    self.outcome.plans_refused += 1
+                    self.event(f"{phase}: the optimizer's plan was refused ({plan.proposed.describe()}); "
+                               f"flying its safe fallback ({plan.fallback})")
+                if verdict.no_worse:
                     self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(self.systems)}
                     self._stream_setpoints()
                     self._last_setpoints = self.clock.now()
@@ -388,8 +394,7 @@ class GroundStation:
                 else:
                     self.outcome.plans_refused += 1
                     self.stop_all()
-                    self.event(f"{phase}: plan refused, its segments come {planned_min:.3f} m close "
-                               f"(D_safe {d_safe:g} m); all vehicles told to stop")
+                    self.event(f"{phase}: plan not sent, {verdict.describe()}; all vehicles told to stop")
             solve_sim = solve_wall * self.clock.speedup
             solve_est = solve_sim if k == 0 else 0.7 * solve_est + 0.3 * solve_sim
             row = HorizonRow(
@@ -467,14 +472,6 @@ class GroundStation:
             if self._velocity:
                 self.stop_all()
         return self.outcome
-
-
-def _planned_min_distance(x: np.ndarray, velocities: np.ndarray, T: float) -> float:
-    least = math.inf
-    for v in velocities:
-        least = min(least, pairwise_extremes(x, v, T)[0])
-        x = x + T * v
-    return least
 
 
 def rms_error(positions: np.ndarray, targets: np.ndarray) -> float:
