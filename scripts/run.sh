@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The main job on its built-in default. Extra arguments go to the command.
+# The main job on its built-in default: `formation run` flies the paper's 9-UAV line-to-circle
+# reconfiguration with simulated quadrotors over MAVLink on loopback. Extra arguments go to it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh
-exec .venv/bin/formation bench cec2017 "$@"
+exec .venv/bin/formation run "$@"
