@@ -14,6 +14,7 @@ import sys
 import typer
 
 from .bench import bench_app
+from .replay import replay
 from .run import connect, run, sim
 from .simulate import simulate
 
@@ -31,6 +32,7 @@ app.command("run")(run)
 app.command("connect")(connect)
 app.command("sim")(sim)
 app.command("simulate")(simulate)
+app.command("replay")(replay)
 app.add_typer(bench_app, name="bench")
 
 

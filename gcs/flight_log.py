@@ -1,0 +1,689 @@
+"""A flight as its .tlog tells it, and the metrics recomputed from the telemetry alone.
+
+:func:`load_flight` decodes a .tlog (ours, MAVProxy's or QGroundControl's) with
+:func:`mavlink_bridge.tlog.read_tlog` into a :class:`FlightLog`: who was on the link (system
+ids, message counts and rates), a timeline (modes, arming, system status, commands and their
+acks, data-stream requests, runs of setpoints, STATUSTEXTs) and each vehicle's position fixes.
+
+:func:`flight_metrics` is the independent judge of a flight: it reads nothing but the log (never
+the ground station's own bookkeeping).
+
+* **Who counts.** A vehicle is a system id that sent GLOBAL_POSITION_INT from its autopilot
+  (component 1), other than a ground station (system 255, or any system whose HEARTBEAT says
+  MAV_TYPE_GCS). Fixes at exactly (0, 0) (no position yet) and repeats of the same
+  ``time_boot_ms`` (one message logged twice) are dropped.
+* **Frame.** lat/lon (1e-7 deg) and alt (mm AMSL) go through pymap3d via
+  :class:`mavlink_bridge.frames.Site`: the scenario's site when a scenario is given (the
+  scenario's z-up frame, its slots directly comparable), else a local east-north-up frame at
+  the first fix of the log.
+* **Least separation.** Each track is piecewise linear between its fixes; for every pair the
+  relative position is linear between consecutive times of the union of their fix times (over
+  the span both are known), so the exact minimum per interval is the closed form of
+  :func:`gcs.rhc.cost.segment_distance_extremes`, and a D_safe breach is where that quadratic
+  is below D_safe² (entry and exit times exact).
+* **Formation** (given a scenario): its N vehicles are systems 1..N unless ``systems`` says
+  otherwise. Final positions (each vehicle's last fix) are assigned to the slots optimally
+  (:func:`gcs.assignment.optimal_assignment`); the error is the RMS over vehicles of the
+  distance to the assigned slot. Between fix times it is the square root of a convex quadratic,
+  so the time it falls below ``controller.error_tolerance`` for good is exact. Time to formation
+  is counted from the first setpoint a ground station sent to one of those vehicles (or, with
+  none in the log, from the first moment all of them have a fix). Final error: RMS and max at
+  the last fixes.
+
+Times in a :class:`FlightLog` and :class:`FlightMetrics` are seconds since the log's first
+message (``FlightLog.t0``, seconds since the epoch).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter, defaultdict
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from gcs.assignment import distance_matrix, optimal_assignment
+from gcs.errors import UserError
+from gcs.rhc.cost import segment_distance_extremes
+from mavlink_bridge.dialect import (
+    GCS_SYSTEM_ID, IGNORE_ACCEL, IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, IGNORE_YAW_RATE, MAV,
+    mode_name,
+)
+from mavlink_bridge.frames import Site
+from mavlink_bridge.tlog import TlogStats, read_tlog
+
+AUTOPILOT_COMPONENT = 1
+SETPOINT_TYPES = ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET")
+SETPOINT_RUN_GAP = 2.0
+"""Seconds without a setpoint after which the next one starts a new run in the timeline."""
+
+_COPTER_TYPES = {
+    getattr(MAV, n) for n in (
+        "MAV_TYPE_QUADROTOR", "MAV_TYPE_COAXIAL", "MAV_TYPE_HELICOPTER", "MAV_TYPE_HEXAROTOR",
+        "MAV_TYPE_OCTOROTOR", "MAV_TYPE_TRICOPTER", "MAV_TYPE_DODECAROTOR", "MAV_TYPE_DECAROTOR",
+        "MAV_TYPE_GENERIC_MULTIROTOR",
+    ) if hasattr(MAV, n)
+}
+
+
+def enum_name(enum: str, value: int, strip: bool = False) -> str:
+    """The dialect's name of ``value`` in ``enum`` (``MAV_CMD_COMPONENT_ARM_DISARM``), or the number;
+    ``strip`` drops the enum's prefix (``CRITICAL`` for ``MAV_SEVERITY_CRITICAL``)."""
+    entry = MAV.enums.get(enum, {}).get(int(value))
+    if entry is None or entry.name.endswith("_ENUM_END"):
+        return f"{enum}({int(value)})" if not strip else str(int(value))
+    return entry.name[len(enum) + 1:] if strip and entry.name.startswith(enum + "_") else entry.name
+
+
+# ----------------------------------------------------------------------------- data model
+@dataclass(frozen=True)
+class Event:
+    """One line of the timeline."""
+
+    t: float
+    """Seconds since the log's first message."""
+    system: int
+    """The system it is about: the sender of a HEARTBEAT, ack or text; the target of a command."""
+    kind: str
+    """``mode``, ``arming``, ``status``, ``command``, ``ack``, ``request``, ``setpoints`` or ``text``."""
+    text: str
+    """One line for people."""
+    fields: dict[str, Any] = field(default_factory=dict)
+    """The numbers behind it (command id, result, custom_mode, ...)."""
+
+
+@dataclass
+class SystemSummary:
+    """What one system id sent."""
+
+    system: int
+    role: str
+    """``vehicle`` (sent an autopilot HEARTBEAT or positions), ``gcs`` or ``other``."""
+    components: list[int]
+    messages: int
+    first: float
+    last: float
+    counts: dict[str, int]
+    rates: dict[str, float]
+    """Mean rate (Hz) of each message type over the time it was seen; 0 for a type seen once."""
+    vehicle_type: str | None = None
+    autopilot: str | None = None
+
+
+@dataclass
+class Fixes:
+    """One vehicle's GLOBAL_POSITION_INT fixes, in time order."""
+
+    t: np.ndarray
+    lat: np.ndarray
+    """Degrees."""
+    lon: np.ndarray
+    alt: np.ndarray
+    """Metres above mean sea level."""
+    relative_alt: np.ndarray
+    """Metres above home."""
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass
+class FlightLog:
+    """A decoded .tlog: systems, timeline and positions (times since ``t0``)."""
+
+    path: Path | None
+    t0: float
+    """Seconds since the epoch of the first message."""
+    duration: float
+    stats: TlogStats
+    systems: dict[int, SystemSummary]
+    events: list[Event]
+    fixes: dict[int, Fixes]
+    """System id -> its autopilot's position fixes (ground stations never)."""
+    gcs: set[int]
+    """System ids of ground stations."""
+    setpoint_times: dict[int, np.ndarray]
+    """Target system -> times a ground station sent it a setpoint."""
+    dropped_fixes: int = 0
+    """GLOBAL_POSITION_INT left out: no position yet (lat = lon = 0) or logged twice."""
+
+    @property
+    def vehicles(self) -> list[int]:
+        return sorted(s for s, v in self.systems.items() if v.role == "vehicle")
+
+    def positions(self, site: Site | None = None) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], Site]:
+        """Each vehicle's ``(t, xyz)`` in ``site``'s z-up frame (default: a local frame at the
+        log's first fix, ground level there), and the site used."""
+        if site is None:
+            first = min(self.fixes.items(), key=lambda kv: kv[1].t[0], default=None)
+            if first is None:
+                return {}, Site(z0_height=0.0)
+            f = first[1]
+            site = Site(float(f.lat[0]), float(f.lon[0]), float(f.alt[0]), z0_height=0.0)
+        out = {}
+        for s, f in self.fixes.items():
+            out[s] = (f.t, site.from_geodetic(f.lat, f.lon, f.alt).reshape(-1, 3))
+        return out, site
+
+
+# ----------------------------------------------------------------------------- loading
+def load_flight(path: str | os.PathLike[str]) -> FlightLog:
+    """Decode the .tlog at ``path``; UserError (one line) when it is missing or not a .tlog."""
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{p}: file not found")
+    if p.is_dir():
+        raise UserError(f"{p}: is a directory, not a .tlog")
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise UserError(f"{p}: {exc.strerror or exc}") from None
+    if size == 0:
+        raise UserError(f"{p}: is empty, not a .tlog")
+    stats = TlogStats()
+    try:
+        flight = flight_from_messages(read_tlog(p, stats), stats, path=p)
+    except PermissionError:
+        raise UserError(f"{p}: permission denied") from None
+    if stats.messages == 0:
+        raise UserError(f"{p}: not a .tlog: no MAVLink frame behind an 8-byte timestamp in its {size} bytes")
+    return flight
+
+
+def flight_from_messages(messages: Iterable[tuple[float, Any]], stats: TlogStats | None = None,
+                         path: Path | None = None) -> FlightLog:
+    """Build a :class:`FlightLog` from ``(t, message)`` pairs (``t`` seconds since the epoch)."""
+    builder = _Builder()
+    for t, msg in messages:
+        builder.add(float(t), msg)
+    return builder.finish(stats if stats is not None else TlogStats(messages=builder.n), path)
+
+
+class _Builder:
+    def __init__(self) -> None:
+        self.n = 0
+        self.t0: float | None = None
+        self.t_last = 0.0
+        self.counts: dict[int, Counter[str]] = defaultdict(Counter)
+        self.first: dict[tuple[int, str], float] = {}
+        self.last: dict[tuple[int, str], float] = {}
+        self.components: dict[int, set[int]] = defaultdict(set)
+        self.heartbeat: dict[int, tuple[int, int]] = {}  # system -> (type, autopilot)
+        self.state: dict[int, tuple[int, bool, int]] = {}  # system -> (custom_mode, armed, system_status)
+        self.events: list[Event] = []
+        self.pending: dict[tuple[int, int], list[float]] = defaultdict(list)  # (target, command) -> send times
+        self.setpoints: dict[tuple[int, int, str], list[tuple[float, Any]]] = defaultdict(list)
+        self.fix_rows: dict[int, list[tuple[float, int, int, int, int]]] = defaultdict(list)
+        self.fix_boot: dict[int, int] = {}
+        self.gcs: set[int] = {GCS_SYSTEM_ID}
+        self.dropped = 0
+        self.text_chunks: dict[tuple[int, int], int] = {}  # (system, statustext id) -> event index
+
+    def rel(self, t: float) -> float:
+        return t - (self.t0 or 0.0)
+
+    def add(self, t: float, msg: Any) -> None:
+        kind = msg.get_type()
+        if self.t0 is None:
+            self.t0 = t
+        self.n += 1
+        self.t_last = max(self.t_last, t)
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        self.counts[src][kind] += 1
+        self.first.setdefault((src, kind), t)
+        self.last[(src, kind)] = t
+        self.components[src].add(comp)
+        rt = self.rel(t)
+        handler = getattr(self, "on_" + kind, None)
+        if handler is not None:
+            handler(rt, src, comp, msg)
+
+    # -- messages
+    def on_HEARTBEAT(self, t: float, src: int, comp: int, m: Any) -> None:
+        if m.type == MAV.MAV_TYPE_GCS:
+            self.gcs.add(src)
+            return
+        if m.autopilot == MAV.MAV_AUTOPILOT_INVALID or src in self.gcs:
+            return  # a camera, gimbal or other peripheral
+        self.heartbeat[src] = (m.type, m.autopilot)
+        armed = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+        new = (int(m.custom_mode), armed, int(m.system_status))
+        old = self.state.get(src)
+        self.state[src] = new
+        if old is None or old[0] != new[0]:
+            self.events.append(Event(t, src, "mode", f"mode {self.mode(src, new[0])}",
+                                     {"custom_mode": new[0], "base_mode": int(m.base_mode)}))
+        if old is None or old[1] != new[1]:
+            self.events.append(Event(t, src, "arming", "armed" if armed else "disarmed", {"armed": armed}))
+        if old is None or old[2] != new[2]:
+            self.events.append(Event(t, src, "status", f"status {enum_name('MAV_STATE', new[2], strip=True)}",
+                                     {"system_status": new[2]}))
+
+    def mode(self, system: int, custom_mode: int) -> str:
+        kind = self.heartbeat.get(system)
+        if kind is None or (kind[1] == MAV.MAV_AUTOPILOT_ARDUPILOTMEGA and kind[0] in _COPTER_TYPES):
+            return mode_name(custom_mode)
+        return f"custom_mode {custom_mode}"
+
+    def command(self, t: float, src: int, target: int, command: int, params: Sequence[float], via: str) -> None:
+        name = enum_name("MAV_CMD", command)
+        detail = _command_detail(command, params, lambda n: self.mode(target, n))
+        self.pending[(target, command)].append(t)
+        self.events.append(Event(t, target, "command", f"{src} → {target}: {name}{detail}",
+                                 {"from": src, "command": command, "name": name, "params": [float(p) for p in params],
+                                  "message": via}))
+
+    def on_COMMAND_LONG(self, t: float, src: int, comp: int, m: Any) -> None:
+        self.command(t, src, m.target_system, m.command,
+                     (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7), "COMMAND_LONG")
+
+    def on_COMMAND_INT(self, t: float, src: int, comp: int, m: Any) -> None:
+        self.command(t, src, m.target_system, m.command, (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z),
+                     "COMMAND_INT")
+
+    def on_COMMAND_ACK(self, t: float, src: int, comp: int, m: Any) -> None:
+        if src in self.gcs:
+            return
+        name, result = enum_name("MAV_CMD", m.command), enum_name("MAV_RESULT", m.result)
+        sent = None
+        for key in ((src, m.command), (0, m.command)):
+            times = self.pending.get(key)
+            if times:
+                sent = times.pop()
+                times.clear()  # older unanswered repeats are answered by this ack too
+                break
+        after = f" ({(t - sent) * 1e3:.0f} ms after it was sent)" if sent is not None else " (no command seen)"
+        self.events.append(Event(t, src, "ack", f"{src}: {name} → {result}{after}",
+                                 {"command": int(m.command), "name": name, "result": int(m.result),
+                                  "result_name": result, "sent": sent}))
+
+    def on_SET_MODE(self, t: float, src: int, comp: int, m: Any) -> None:
+        self.events.append(Event(t, m.target_system, "command",
+                                 f"{src} → {m.target_system}: SET_MODE {self.mode(m.target_system, m.custom_mode)}",
+                                 {"from": src, "custom_mode": int(m.custom_mode), "message": "SET_MODE"}))
+
+    def on_REQUEST_DATA_STREAM(self, t: float, src: int, comp: int, m: Any) -> None:
+        stream = enum_name("MAV_DATA_STREAM", m.req_stream_id)
+        what = f"{stream} at {m.req_message_rate} Hz" if m.start_stop else f"stop {stream}"
+        self.events.append(Event(t, m.target_system, "request", f"{src} → {m.target_system}: REQUEST_DATA_STREAM {what}",
+                                 {"from": src, "stream": int(m.req_stream_id), "rate": int(m.req_message_rate),
+                                  "start": bool(m.start_stop)}))
+
+    def on_STATUSTEXT(self, t: float, src: int, comp: int, m: Any) -> None:
+        text = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+        text = text.rstrip("\x00")
+        chunk_id, seq = getattr(m, "id", 0), getattr(m, "chunk_seq", 0)
+        key = (src, chunk_id)
+        if chunk_id and seq and key in self.text_chunks:  # MAVLink 2 long text, continued
+            k = self.text_chunks[key]
+            e = self.events[k]
+            self.events[k] = Event(e.t, e.system, e.kind, e.text + text, {**e.fields, "text": e.fields["text"] + text})
+            return
+        severity = enum_name("MAV_SEVERITY", m.severity, strip=True)
+        self.events.append(Event(t, src, "text", f"{src} {severity}: {text}",
+                                 {"severity": int(m.severity), "severity_name": severity, "text": text}))
+        if chunk_id:
+            self.text_chunks[key] = len(self.events) - 1
+
+    def on_GLOBAL_POSITION_INT(self, t: float, src: int, comp: int, m: Any) -> None:
+        if comp != AUTOPILOT_COMPONENT or src in self.gcs:
+            return
+        if m.lat == 0 and m.lon == 0:
+            self.dropped += 1
+            return
+        if self.fix_boot.get(src) == m.time_boot_ms and m.time_boot_ms:
+            self.dropped += 1  # the same fix logged twice (e.g. heard on two links)
+            return
+        self.fix_boot[src] = m.time_boot_ms
+        self.fix_rows[src].append((t, m.lat, m.lon, m.alt, m.relative_alt))
+
+    def setpoint(self, t: float, src: int, comp: int, m: Any) -> None:
+        if src in self.gcs:
+            self.setpoints[(src, m.target_system, m.get_type())].append((t, m))
+
+    on_SET_POSITION_TARGET_LOCAL_NED = on_SET_POSITION_TARGET_GLOBAL_INT = on_SET_ATTITUDE_TARGET = setpoint
+
+    # -- the result
+    def finish(self, stats: TlogStats, path: Path | None) -> FlightLog:
+        t0 = self.t0 or 0.0
+        events = list(self.events)
+        setpoint_times: dict[int, list[float]] = defaultdict(list)
+        for (src, target, kind), rows in self.setpoints.items():
+            setpoint_times[target].extend(t for t, _ in rows)
+            for run in _runs(rows, SETPOINT_RUN_GAP):
+                events.append(_setpoint_event(src, target, kind, run))
+        events.sort(key=lambda e: e.t)  # stable: same-time events keep their order
+
+        fixes = {}
+        for s, rows in self.fix_rows.items():
+            a = np.array(rows, dtype=float)
+            order = np.argsort(a[:, 0], kind="stable")
+            a = a[order]
+            fixes[s] = Fixes(a[:, 0], a[:, 1] * 1e-7, a[:, 2] * 1e-7, a[:, 3] * 1e-3, a[:, 4] * 1e-3)
+
+        systems = {}
+        for s in sorted(self.counts):
+            counts = dict(sorted(self.counts[s].items()))
+            first = min(self.first[(s, k)] for k in counts) - t0
+            last = max(self.last[(s, k)] for k in counts) - t0
+            rates = {}
+            for k, c in counts.items():
+                span = self.last[(s, k)] - self.first[(s, k)]
+                rates[k] = (c - 1) / span if c > 1 and span > 0 else 0.0
+            role = "gcs" if s in self.gcs else ("vehicle" if s in self.heartbeat or s in fixes else "other")
+            hb = self.heartbeat.get(s)
+            systems[s] = SystemSummary(
+                system=s, role=role, components=sorted(self.components[s]), messages=sum(counts.values()),
+                first=first, last=last, counts=counts, rates=rates,
+                vehicle_type=enum_name("MAV_TYPE", hb[0], strip=True) if hb else None,
+                autopilot=enum_name("MAV_AUTOPILOT", hb[1], strip=True) if hb else None,
+            )
+        return FlightLog(
+            path=path, t0=t0, duration=self.t_last - t0 if self.n else 0.0, stats=stats, systems=systems,
+            events=events, fixes={s: f for s, f in sorted(fixes.items())}, gcs=set(self.gcs),
+            setpoint_times={s: np.sort(np.array(v)) for s, v in setpoint_times.items()},
+            dropped_fixes=self.dropped,
+        )
+
+
+def _runs(rows: list[tuple[float, Any]], gap: float) -> list[list[tuple[float, Any]]]:
+    runs: list[list[tuple[float, Any]]] = []
+    for row in rows:
+        if runs and row[0] - runs[-1][-1][0] <= gap:
+            runs[-1].append(row)
+        else:
+            runs.append([row])
+    return runs
+
+
+def _command_detail(command: int, p: Sequence[float], mode: Any) -> str:
+    if command == MAV.MAV_CMD_COMPONENT_ARM_DISARM:
+        what = "arm" if p[0] >= 0.5 else "disarm"
+        return f" ({what}{', forced' if int(p[1]) in (2989, 21196) else ''})"
+    if command == MAV.MAV_CMD_DO_SET_MODE and int(p[0]) & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return f" ({mode(int(p[1]))})"
+    if command == MAV.MAV_CMD_NAV_TAKEOFF:
+        return f" (to {p[6]:g} m)"
+    if command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL:
+        interval = f"{1e6 / p[1]:g} Hz" if p[1] > 0 else ("off" if p[1] < 0 else "default rate")
+        cls = MAV.mavlink_map.get(int(p[0]))
+        return f" ({cls.msgname if cls is not None else int(p[0])} at {interval})"
+    shown = [f"param{k + 1}={v:g}" for k, v in enumerate(p) if v and math.isfinite(v)]
+    return f" ({', '.join(shown)})" if shown else ""
+
+
+def _type_mask_uses(mask: int) -> str:
+    uses = [name for bits, name in ((IGNORE_POSITION, "position"), (IGNORE_VELOCITY, "velocity"),
+                                    (IGNORE_ACCEL, "acceleration"), (IGNORE_YAW, "yaw"), (IGNORE_YAW_RATE, "yaw rate"))
+            if (mask & bits) != bits]
+    return " + ".join(uses) or "nothing"
+
+
+def _setpoint_event(src: int, target: int, kind: str, run: list[tuple[float, Any]]) -> Event:
+    t, m = run[0]
+    span = run[-1][0] - t
+    fields: dict[str, Any] = {"from": src, "message": kind, "count": len(run), "span": span}
+    if kind == "SET_ATTITUDE_TARGET":
+        detail = f"type_mask {m.type_mask}"
+    else:
+        frame = enum_name("MAV_FRAME", m.coordinate_frame, strip=True)
+        detail = f"{frame}, type_mask {m.type_mask} ({_type_mask_uses(m.type_mask)})"
+        if (m.type_mask & IGNORE_VELOCITY) != IGNORE_VELOCITY:
+            detail += f", first v = ({m.vx:g}, {m.vy:g}, {m.vz:g}) m/s"
+        fields.update(frame=int(m.coordinate_frame), type_mask=int(m.type_mask))
+    return Event(t, target, "setpoints", f"{src} → {target}: {len(run)} × {kind} over {span:.1f} s ({detail})", fields)
+
+
+# ----------------------------------------------------------------------------- metrics
+@dataclass(frozen=True)
+class VehicleFixes:
+    """How well one vehicle's position was known."""
+
+    system: int
+    fixes: int
+    rate: float
+    """Mean fixes per second over its span (0 with one fix)."""
+    first: float
+    last: float
+    max_gap: float
+    """Longest time between two consecutive fixes (s)."""
+
+
+@dataclass(frozen=True)
+class Breach:
+    """An interval during which two vehicles were closer than D_safe."""
+
+    pair: tuple[int, int]
+    start: float
+    end: float
+    least: float
+    time: float
+    """When the least distance of the breach happened."""
+
+
+@dataclass
+class FlightMetrics:
+    """What the telemetry says about a flight (times: seconds since the log's first message)."""
+
+    frame: str
+    site: Site
+    vehicles: list[VehicleFixes]
+    least_separation: float | None = None
+    pair: tuple[int, int] | None = None
+    time: float | None = None
+    d_safe: float | None = None
+    breaches: list[Breach] = field(default_factory=list)
+    systems: list[int] = field(default_factory=list)
+    """The scenario's vehicles (system ids, vehicle 1 first) found in the log."""
+    missing: list[int] = field(default_factory=list)
+    """The scenario's vehicles with no fix in the log."""
+    assignment: dict[int, int] = field(default_factory=dict)
+    """System id -> slot (1-based) its final position was assigned to."""
+    error_tolerance: float | None = None
+    formation_time: float | None = None
+    """When the RMS slot error fell below the tolerance for good (None: it never did)."""
+    start_time: float | None = None
+    start_reason: str | None = None
+    time_to_formation: float | None = None
+    final_error_rms: float | None = None
+    final_error_max: float | None = None
+
+    @property
+    def broke_d_safe(self) -> bool:
+        return bool(self.breaches)
+
+    @property
+    def fix_counts(self) -> dict[int, int]:
+        return {v.system: v.fixes for v in self.vehicles}
+
+    @property
+    def fix_rates(self) -> dict[int, float]:
+        return {v.system: v.rate for v in self.vehicles}
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["site"] = asdict(self.site)
+        d["broke_d_safe"] = self.broke_d_safe
+        d["assignment"] = {str(k): v for k, v in self.assignment.items()}
+        return d
+
+
+def flight_metrics(flight: FlightLog, scenario: Any = None, *, systems: Sequence[int] | None = None,
+                   d_safe: float | None = None) -> FlightMetrics:
+    """Least separation (and which pair, when) over every vehicle of the log; given a scenario,
+    D_safe breaches, time to formation and final error of its vehicles (``systems``: their
+    system ids in the scenario's order, default 1..N). ``d_safe`` overrides the scenario's."""
+    site = getattr(scenario, "site", Site()) if scenario is not None else None
+    tracks, used = flight.positions(site)
+    tracks = {s: _strictly_increasing(t, p) for s, (t, p) in tracks.items()}
+    if scenario is not None:
+        frame = (f"scenario {getattr(scenario, 'name', '')} site ({used.latitude:.7f}, {used.longitude:.7f}, "
+                 f"{used.altitude:g} m AMSL, z = 0 at {used.z0_height:g} m), x east, y north, z up")
+    elif tracks:
+        frame = (f"local frame at the first fix ({used.latitude:.7f}, {used.longitude:.7f}, {used.altitude:g} m AMSL), "
+                 "x east, y north, z up")
+    else:
+        frame = "no positions"
+    if d_safe is None and scenario is not None:
+        d_safe = float(scenario.controller.d_safe) if getattr(scenario.controller, "collisions", True) else None
+    out = FlightMetrics(frame=frame, site=used, vehicles=[_vehicle_fixes(s, t) for s, (t, _) in tracks.items()],
+                        d_safe=d_safe)
+
+    limit = d_safe if d_safe is not None and d_safe > 0 else None
+    best: tuple[float, tuple[int, int], float] | None = None
+    ids = sorted(tracks)
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            res = _pair_extremes(*tracks[a], *tracks[b], limit)
+            if res is None:
+                continue
+            least, when, breaches = res
+            if best is None or least < best[0]:
+                best = (least, (a, b), when)
+            out.breaches.extend(Breach((a, b), *iv) for iv in breaches)
+    if best is not None:
+        out.least_separation, out.pair, out.time = best
+    out.breaches.sort(key=lambda br: (br.start, br.pair))
+
+    if scenario is not None:
+        _formation(out, flight, scenario, tracks, systems)
+    return out
+
+
+def _strictly_increasing(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the last fix of each time stamp (np.interp needs increasing times)."""
+    if t.size < 2:
+        return t, p
+    keep = np.append(t[1:] != t[:-1], True)
+    return t[keep], p[keep]
+
+
+def _vehicle_fixes(system: int, t: np.ndarray) -> VehicleFixes:
+    span = float(t[-1] - t[0])
+    gap = float(np.diff(t).max()) if t.size > 1 else 0.0
+    return VehicleFixes(system, int(t.size), (t.size - 1) / span if span > 0 else 0.0, float(t[0]), float(t[-1]), gap)
+
+
+def _interp(t: np.ndarray, tk: np.ndarray, pk: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, tk, pk[:, c]) for c in range(3)], axis=-1)
+
+
+def _common_times(tracks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
+    lo = max(float(t[0]) for t, _ in tracks)
+    hi = min(float(t[-1]) for t, _ in tracks)
+    if lo > hi:
+        return None
+    inside = [t[(t >= lo) & (t <= hi)] for t, _ in tracks]
+    return np.unique(np.concatenate(inside + [np.array([lo, hi])]))
+
+
+def _pair_extremes(ta: np.ndarray, pa: np.ndarray, tb: np.ndarray, pb: np.ndarray,
+                   limit: float | None) -> tuple[float, float, list[tuple[float, float, float, float]]] | None:
+    """Exact least distance of two piecewise-linear tracks over the span both are known, when
+    it happens, and the intervals closer than ``limit`` (start, end, least, time of least)."""
+    t = _common_times([(ta, pa), (tb, pb)])
+    if t is None:
+        return None
+    r = _interp(t, tb, pb) - _interp(t, ta, pa)
+    if t.size == 1:
+        d = float(np.linalg.norm(r[0]))
+        return d, float(t[0]), ([(float(t[0]), float(t[0]), d, float(t[0]))] if limit is not None and d < limit else [])
+    r0, w = r[:-1], np.diff(r, axis=0)  # r(s) = r0 + w s on s in [0, 1] of each interval
+    dmin, _ = segment_distance_extremes(r0, w, 1.0)
+    a = np.einsum("ij,ij->i", w, w)
+    b = np.einsum("ij,ij->i", r0, w)
+    c = np.einsum("ij,ij->i", r0, r0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_min = np.where(a > 0, np.clip(-b / a, 0.0, 1.0), 0.0)
+    dt = np.diff(t)
+    k = int(np.argmin(dmin))
+    least, when = float(dmin[k]), float(t[k] + s_min[k] * dt[k])
+    breaches: list[tuple[float, float, float, float]] = []
+    if limit is not None:
+        below = np.flatnonzero(dmin < limit)
+        if below.size:
+            D2 = limit * limit
+            with np.errstate(divide="ignore", invalid="ignore"):
+                root = np.sqrt(np.maximum(b[below] ** 2 - a[below] * (c[below] - D2), 0.0))
+                moving = a[below] > 0
+                s1 = np.where(moving, np.clip((-b[below] - root) / a[below], 0.0, 1.0), 0.0)
+                s2 = np.where(moving, np.clip((-b[below] + root) / a[below], 0.0, 1.0), 1.0)
+            starts = t[below] + s1 * dt[below]
+            ends = t[below] + s2 * dt[below]
+            prev = -2
+            for j, kk in enumerate(below):
+                tmin = float(t[kk] + s_min[kk] * dt[kk])
+                if breaches and kk - 1 == prev and abs(breaches[-1][1] - starts[j]) <= 1e-9 * max(1.0, abs(starts[j])):
+                    s, _, m, tm = breaches[-1]
+                    breaches[-1] = (s, float(ends[j]), min(m, float(dmin[kk])), tm if m <= dmin[kk] else tmin)
+                else:
+                    breaches.append((float(starts[j]), float(ends[j]), float(dmin[kk]), tmin))
+                prev = kk
+    return least, when, breaches
+
+
+def _formation(out: FlightMetrics, flight: FlightLog, scenario: Any, tracks: dict[int, tuple[np.ndarray, np.ndarray]],
+               systems: Sequence[int] | None) -> None:
+    slots = np.asarray(scenario.slots, dtype=float)
+    n = int(scenario.n_vehicles)
+    ids = [int(s) for s in systems] if systems is not None else list(range(1, n + 1))
+    if len(ids) != n:
+        raise UserError(f"the scenario has {n} vehicles but {len(ids)} system ids were given")
+    out.systems = [s for s in ids if s in tracks]
+    out.missing = [s for s in ids if s not in tracks]
+    out.error_tolerance = float(scenario.controller.error_tolerance)
+    if not out.systems:
+        return
+    final = np.array([tracks[s][1][-1] for s in out.systems])
+    assign = optimal_assignment(distance_matrix(final, slots)).slots
+    out.assignment = {s: int(j) + 1 for s, j in zip(out.systems, assign)}
+    target = slots[assign]
+    err = np.linalg.norm(final - target, axis=1)
+    out.final_error_rms = float(np.sqrt(np.mean(err ** 2)))
+    out.final_error_max = float(err.max())
+
+    chosen = [tracks[s] for s in out.systems]
+    t = _common_times(chosen)
+    if t is None:
+        return
+    e = np.stack([_interp(t, tk, pk) for tk, pk in chosen]) - target[:, None, :]  # (vehicles, times, 3)
+    e2 = np.mean(np.sum(e * e, axis=2), axis=0)
+    tol2 = out.error_tolerance ** 2
+    above = np.flatnonzero(e2 >= tol2)
+    if above.size == 0:
+        out.formation_time = float(t[0])
+    elif above[-1] < t.size - 1:
+        k = int(above[-1])
+        de = e[:, k + 1] - e[:, k]
+        A = float(np.mean(np.sum(de * de, axis=1)))
+        B = float(np.mean(np.sum(e[:, k] * de, axis=1)))
+        C = float(e2[k]) - tol2  # >= 0, and A + 2B + C < 0: one root in [0, 1)
+        disc = math.sqrt(max(B * B - A * C, 0.0))
+        s = C / (disc - B) if disc - B > 0 else 0.0
+        out.formation_time = float(t[k] + min(max(s, 0.0), 1.0) * (t[k + 1] - t[k]))
+    sent = [flight.setpoint_times[s] for s in out.systems if s in flight.setpoint_times and flight.setpoint_times[s].size]
+    if sent:
+        out.start_time, out.start_reason = float(min(x[0] for x in sent)) - flight.t0, "first setpoint"
+    else:
+        out.start_time, out.start_reason = float(t[0]), "first moment every vehicle had a fix"
+    if out.formation_time is not None:
+        out.time_to_formation = max(0.0, out.formation_time - out.start_time)
+
+
+def flight_summary(flight: FlightLog, metrics: FlightMetrics | None = None) -> dict[str, Any]:
+    """Everything :func:`load_flight` and :func:`flight_metrics` found, as plain JSON data."""
+    s = flight.stats
+    return {
+        "file": str(flight.path) if flight.path else None,
+        "t0": flight.t0,
+        "duration": flight.duration,
+        "read": asdict(s),
+        "systems": [asdict(v) for v in flight.systems.values()],
+        "timeline": [asdict(e) for e in flight.events],
+        "dropped_fixes": flight.dropped_fixes,
+        "metrics": metrics.to_dict() if metrics is not None else None,
+    }
+
