@@ -95,7 +95,7 @@ def _fly(link_url: str, scenario, systems: list[int], folder: Path, options, spe
     if tlog_path.exists():
         flight = load_flight(tlog_path)
         m = flight_metrics(flight, scenario=scenario, systems=systems)
-        metrics = m.as_dict()
+        metrics = m.to_dict()
     context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
                    encoder=options.encoder, link=link_url)
     write_horizons_csv(outcome.rows, folder / "horizons.csv")
@@ -108,7 +108,8 @@ def _fly(link_url: str, scenario, systems: list[int], folder: Path, options, spe
         console.print(f"figures not written: {exc}", highlight=False)
     breaches = (metrics or {}).get("breaches") or []
     for b in breaches[:10]:
-        err(f"SAFETY BREACH (from the tlog): {b}", err=True)
+        err(f"SAFETY BREACH (from the tlog): vehicles {b['pair'][0]} and {b['pair'][1]} {b['least']:.3f} m apart "
+            f"at t = {b['time']:.2f} s (below D_safe from {b['start']:.2f} to {b['end']:.2f} s)", err=True)
     m = metrics or {}
     console.print(
         f"{scenario.name}: {'formation reached' if outcome.reached else 'formation NOT reached'}"

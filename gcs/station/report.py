@@ -79,13 +79,13 @@ def report_markdown(d: dict[str, Any]) -> str:
     ]
     if m:
         lines.append(f"- least separation from the .tlog: {_fmt(m.get('least_separation'))} m "
-                     f"(vehicles {m.get('least_pair')}, D_safe {d.get('d_safe')} m)")
+                     f"(vehicles {m.get('pair')}, D_safe {d.get('d_safe')} m)")
         if m.get("time_to_formation") is not None:
             lines.append(f"- time to formation from the .tlog: {m['time_to_formation']:.2f} s")
         if m.get("final_error_rms") is not None:
             lines.append(f"- final formation error from the .tlog: RMS {m['final_error_rms']:.3f} m, max {m['final_error_max']:.3f} m")
         for b in (m.get("breaches") or [])[:10]:
-            lines.append(f"- SAFETY BREACH (tlog): {b}")
+            lines.append(f"- SAFETY BREACH (tlog): vehicles {b['pair']} {b['least']:.3f} m apart at t = {b['time']:.2f} s")
     lines += [
         f"- least separation seen live: {_fmt(d.get('least_separation_live_m'))} m (vehicles {d.get('least_pair_live')})",
         f"- horizons: {d['horizons']}, plans refused by the safety check: {d['plans_refused']}",
