@@ -526,3 +526,40 @@ def test_cold_start_ahpsode_alone_closes_the_9_uav_formation_safely():
     final = res.horizons[-1].error_rms
     assert initial > 30 and final < 1.0, (initial, [h.error_rms for h in res.horizons])
     assert res.least_separation >= cfg.d_safe and res.greatest_separation <= cfg.d_com
+
+
+def test_load_processes_run_during_the_block_and_are_gone_after():
+    from gcs.bench.rhc_bench import busy_processes
+
+    with busy_processes(2, seconds=60.0) as procs:
+        assert len(procs) == 2 and all(p.poll() is None for p in procs)  # busy, not finished
+    assert all(p.returncode is not None for p in procs)  # killed and reaped on leaving
+    with busy_processes(1, seconds=0.2) as procs:  # bounded in time: ends by itself
+        assert procs[0].wait(timeout=30) == 0
+
+
+def test_planning_limits_blas_to_one_thread_and_restores_it(monkeypatch):
+    from threadpoolctl import threadpool_info
+
+    from gcs.rhc.controller import blas_limit
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    with blas_limit(1):
+        assert blas_threads() and all(n == 1 for n in blas_threads())
+    assert blas_threads() == before
+    seen = []
+    cfg = RHCConfig(model="velocity", pop_size=8, generations=2)
+    starts, targets = _small_case()
+    cost_call = HorizonCost.__call__
+
+    def spy(self, X):
+        seen.append(blas_threads())
+        return cost_call(self, X)
+
+    monkeypatch.setattr(HorizonCost, "__call__", spy)
+    plan_horizon(starts, targets, 0, cfg, np.random.default_rng(0))
+    assert len(seen) >= 3 and all(n == 1 for s in seen for n in s)  # every cost call of the plan
+    assert blas_threads() == before

@@ -25,6 +25,15 @@ Three parts, printed as rich tables and returned as an :class:`RHCBenchmark`:
    virtual machine single timings fluctuate (up to 2x here, CPU steal); the min is the robust
    figure to compare, the median what a run sees.
 
+4. **Load** (not in the default parts): time per horizon and per run of the controller
+   (``run_rhc``, the warm start as for Tables 12 and 13), for the 9-UAV case (``horizons`` horizons) and the Table 13
+   cases of ``load_sizes`` (the scenario's 10 horizons), with BLAS at the libraries' own
+   thread count and limited to one thread (``RHCConfig.blas_threads``), each first on an idle
+   machine and then while ``load`` busy-looping processes compete for the CPU
+   (:func:`busy_processes`: plain Python loops, started together, each ending itself after
+   ``load_seconds`` at the latest and killed as soon as the measurement is done). Shown: the
+   medians per horizon, the means per run, loaded / idle and unlimited / limited as ratios.
+
 ``warm_start`` (default False here, as a plain reading of the paper: a uniform initial
 population each horizon) switches on the controller's warm start (shifted previous plan and
 straight-at-target rows). Timings are wall-clock on a shared machine: indicative only. Run it
@@ -34,8 +43,11 @@ as ``formation bench rhc``.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -158,6 +170,30 @@ class SpeedRow:
 
 
 @dataclass
+class LoadRow:
+    case: str
+    blas_threads: int | None
+    """The limit while planning; None: the libraries' own thread count (:attr:`library_threads`)."""
+    library_threads: int
+    """BLAS threads when not limited (the most any loaded BLAS library uses)."""
+    load: int
+    """Busy processes competing in the loaded measurement."""
+    idle_horizon: float
+    """Median seconds per horizon, idle machine."""
+    loaded_horizon: float
+    """... and under load."""
+    idle_run: float
+    """Mean seconds of optimisation per run, idle."""
+    loaded_run: float
+    horizons: int
+    """Horizons timed per measurement."""
+
+    @property
+    def load_ratio(self) -> float:
+        return self.loaded_horizon / self.idle_horizon
+
+
+@dataclass
 class RHCBenchmark:
     repeats: int
     horizons: int
@@ -165,6 +201,9 @@ class RHCBenchmark:
     table12: list[Table12Row] = field(default_factory=list)
     table13: list[Table13Row] = field(default_factory=list)
     speed: list[SpeedRow] = field(default_factory=list)
+    load: list[LoadRow] = field(default_factory=list)
+    limit_overhead: tuple[float, float] | None = None
+    """Seconds to enter a BLAS limit: the controller's cached one, a fresh threadpool_limits."""
 
 
 # ------------------------------------------------------------------------------ running
@@ -266,6 +305,122 @@ def run_speed(seed: int = 0, warm_start: bool = True, repeats: int = 3, horizons
     return out
 
 
+_BUSY_LOOP = (
+    "import sys, time\n"
+    "end = time.monotonic() + float(sys.argv[1])\n"
+    "sys.stdout.write('ready\\n'); sys.stdout.flush()\n"
+    "while time.monotonic() < end:\n"
+    "    pass\n"
+)
+
+
+@contextmanager
+def busy_processes(count: int, seconds: float = 300.0) -> Iterator[list[subprocess.Popen]]:
+    """``count`` processes that busy-loop on one core each, for the duration of the ``with``.
+
+    Each ends by itself after ``seconds`` at the latest (so none outlives a killed benchmark
+    for long) and is killed and reaped on exit from the block. Yields once every one is
+    running its loop."""
+    procs: list[subprocess.Popen] = []
+    try:
+        for _ in range(int(count)):
+            procs.append(subprocess.Popen([sys.executable, "-c", _BUSY_LOOP, str(float(seconds))],
+                                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE))
+        for proc in procs:
+            if proc.stdout is None or proc.stdout.readline().strip() != b"ready":
+                raise RuntimeError("a load process did not start")
+        yield procs
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+        for proc in procs:
+            proc.wait()
+            if proc.stdout is not None:
+                proc.stdout.close()
+
+
+def library_blas_threads() -> int:
+    """The most threads any loaded BLAS library uses now (1 if none is found)."""
+    from threadpoolctl import threadpool_info
+
+    return max([int(i.get("num_threads", 1)) for i in threadpool_info() if i.get("user_api") == "blas"] or [1])
+
+
+def limit_overhead(entries: int = 200) -> tuple[float, float]:
+    """Seconds to enter and leave a one-thread BLAS limit: through the controller's cached
+    :func:`gcs.rhc.controller.blas_limit`, and through a fresh ``threadpoolctl.threadpool_limits``."""
+    from threadpoolctl import threadpool_limits
+
+    from ..rhc.controller import blas_limit
+
+    with blas_limit(1):  # the cached controller exists from here on
+        pass
+    t0 = time.perf_counter()
+    for _ in range(entries):
+        with blas_limit(1):
+            pass
+    t1 = time.perf_counter()
+    for _ in range(entries):
+        with threadpool_limits(limits=1, user_api="blas"):
+            pass
+    t2 = time.perf_counter()
+    return (t1 - t0) / entries, (t2 - t1) / entries
+
+
+def _load_cases(
+    sizes: Sequence[int], horizons: int, warm_start: bool
+) -> list[tuple[str, np.ndarray, np.ndarray, int, RHCConfig]]:
+    cases = [(f"9 UAVs, pop 100 x 100 gens, {horizons} horizons", *nine_uav_case(),
+              replace(nine_uav_config("ahpsode", warm_start), max_horizons=horizons))]
+    for n in sizes:
+        cfg = table13_config(warm_start)
+        cases.append((f"{n} UAVs, pop 50 x 50 gens, {cfg.max_horizons} horizons", *table13_case(n), cfg))
+    return cases
+
+
+def _timed_runs(
+    cases: Sequence[tuple], settings: Sequence[int | None], repeats: int, seed: int
+) -> dict[tuple[int, int | None], tuple[float, float, int]]:
+    """Per (case index, BLAS setting): (median s per horizon, mean s per run, horizons) over
+    ``repeats`` runs; the settings alternate run by run, so a drift of the machine's speed
+    touches them alike."""
+    horizon_times: dict[tuple[int, int | None], list[float]] = {}
+    run_times: dict[tuple[int, int | None], list[float]] = {}
+    for r in range(repeats):
+        for k, (_, starts, targets, leader, cfg) in enumerate(cases):
+            for threads in settings:
+                res = run_rhc(starts, targets, leader, replace(cfg, blas_threads=threads), seed=_run_seed(seed, r))
+                horizon_times.setdefault((k, threads), []).extend(h.compute_time for h in res.horizons)
+                run_times.setdefault((k, threads), []).append(res.total_compute_time)
+    return {key: (float(np.median(v)), float(np.mean(run_times[key])), len(v)) for key, v in horizon_times.items()}
+
+
+def run_load(
+    load: int = 1, sizes: Sequence[int] = (60,), repeats: int = 3, horizons: int = 8, seed: int = 0,
+    load_seconds: float = 300.0, warm_start: bool = False,
+) -> list[LoadRow]:
+    """Time per horizon idle and under ``load`` busy processes, BLAS unlimited and limited to 1."""
+    if int(load) < 1:
+        raise UserError(f"the load part needs at least one busy process, got --load {load}")
+    for n in sizes:
+        table13_scenario(n)  # a one-line error for a size without a scenario
+    cases = _load_cases(sizes, horizons, warm_start)
+    settings = (None, 1)
+    library = library_blas_threads()
+    for case in cases:  # warm-up: one horizon of each case, not counted
+        _, starts, targets, leader, cfg = case
+        plan_horizon(starts, targets, leader, cfg, np.random.default_rng(seed))
+    idle = _timed_runs(cases, settings, repeats, seed)
+    with busy_processes(load, load_seconds):
+        loaded = _timed_runs(cases, settings, repeats, seed)
+    return [
+        LoadRow(case[0], t, library, int(load), idle[k, t][0], loaded[k, t][0], idle[k, t][1], loaded[k, t][1],
+                idle[k, t][2])
+        for k, case in enumerate(cases) for t in settings
+    ]
+
+
 def run_rhc_benchmark(
     repeats: int = 10,
     algorithms: Sequence[str] | None = None,
@@ -278,6 +433,10 @@ def run_rhc_benchmark(
     speed_repeats: int = 3,
     speed_horizons: int = 3,
     parts: Sequence[str] = ("table12", "table13", "speed"),
+    load: int = 1,
+    load_sizes: Sequence[int] = (60,),
+    load_repeats: int = 3,
+    load_seconds: float = 300.0,
     console: Console | None = None,
 ) -> RHCBenchmark:
     """Run the parts (see the module docstring), print them, and return the figures.
@@ -295,6 +454,9 @@ def run_rhc_benchmark(
         out.table13 = run_table13(sizes, table13_repeats, warm_start, seed)
     if "speed" in parts:
         out.speed = run_speed(seed, repeats=speed_repeats, horizons=speed_horizons)
+    if "load" in parts:
+        out.load = run_load(load, load_sizes, load_repeats, horizons, seed, load_seconds, warm_start)
+        out.limit_overhead = limit_overhead()
     print_rhc_benchmark(out, console)
     return out
 
@@ -367,3 +529,33 @@ def print_rhc_benchmark(result: RHCBenchmark, console: Console) -> None:
             t.add_row(row.case, call(row.cost_call_min), call(row.cost_call_median),
                       f"{1e3 * row.horizon_min:.1f} ms", f"{1e3 * row.horizon_median:.1f} ms", str(row.horizons))
         console.print(t)
+    if result.load:
+        _print_load(result.load, console)
+    if result.limit_overhead is not None:
+        cached, fresh = result.limit_overhead
+        console.print(f"entering the one-thread BLAS limit: {1e6 * cached:.0f} µs per horizon (the controller's "
+                      f"cached threadpoolctl controller) vs {1e6 * fresh:.0f} µs for a fresh threadpool_limits",
+                      highlight=False)
+
+
+def _print_load(rows: Sequence[LoadRow], console: Console) -> None:
+    k, library = rows[0].load, rows[0].library_threads
+    t = Table(
+        title=f"Controller under load: time per horizon idle and with {k} busy process{'es' if k != 1 else ''}",
+        caption=(f"median per horizon, mean per run; BLAS unlimited = the libraries' {library} thread(s); "
+                 "ratios: loaded / idle and unlimited / limited (same load); wall clock, shared machine"),
+    )
+    for col in ("case", "BLAS threads", "idle ms/horizon", "loaded ms/horizon", "loaded/idle",
+                "idle s/run", "loaded s/run", "unlimited/limited idle", "unlimited/limited loaded"):
+        t.add_column(col, justify="left" if col == "case" else "right")
+    limited = {r.case: r for r in rows if r.blas_threads is not None}
+    for r in rows:
+        ref = limited.get(r.case)
+        vs_idle = vs_loaded = "—"
+        if r.blas_threads is None and ref is not None:
+            vs_idle = f"{r.idle_horizon / ref.idle_horizon:.2f}x"
+            vs_loaded = f"{r.loaded_horizon / ref.loaded_horizon:.2f}x"
+        t.add_row(r.case, f"{library} (unlimited)" if r.blas_threads is None else str(r.blas_threads),
+                  f"{1e3 * r.idle_horizon:.1f}", f"{1e3 * r.loaded_horizon:.1f}", f"{r.load_ratio:.2f}x",
+                  f"{r.idle_run:.3f}", f"{r.loaded_run:.3f}", vs_idle, vs_loaded)
+    console.print(t)

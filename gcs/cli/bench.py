@@ -227,24 +227,43 @@ def rhc_command(
         help="Tables 12 and 13: seed each horizon with the shifted plan and the straight-at-target input "
         "(the speed part always runs the controller as it flies, warm-started).",
     ),
-    parts: str = typer.Option("table12,table13,speed", help="Which parts to run: table12, table13, speed."),
+    parts: str = typer.Option(
+        "table12,table13,speed", help="Which parts to run: table12, table13, speed, load (not by default)."
+    ),
     seed: int = typer.Option(0, min=0, help="Base seed (non-negative)."),
+    load: int = typer.Option(
+        0, "--load", min=0,
+        help="Busy-looping processes competing for the CPU in the load part (given: the load part runs; "
+        "--parts load alone: 1).",
+    ),
+    load_sizes: str = typer.Option("60", help="Load part: Table 13 group sizes besides the 9-UAV case."),
+    load_repeats: int = typer.Option(3, help="Load part: runs per case, setting and load."),
+    load_seconds: float = typer.Option(
+        300.0, help="Load part: each busy process ends itself after this long at the latest (s)."
+    ),
 ) -> None:
     """The RHC controller against the paper's Tables 12 and 13, and its speed per horizon.
 
     Table 12: the 9-UAV line-to-circle case with IDE, PIO, HPSOGA and AHPSODE, mean best cost
     per 1-s horizon and time per run, next to the paper's values as ratios. Table 13: time and
     final cost against group size (pop 50, 50 generations, collisions off). Speed: one cost
-    call and one horizon for 9 and 100 UAVs.
+    call and one horizon for 9 and 100 UAVs. Load (--load K or --parts load): time per horizon
+    of the 9-UAV case and --load-sizes, idle and with K busy processes, BLAS unlimited and
+    limited to one thread, with the ratios.
     """
     from gcs.bench.campaign import parse_algorithms
     from gcs.bench.rhc_bench import run_rhc_benchmark
     from gcs.errors import UserError
 
+    known = ("table12", "table13", "speed", "load")
     chosen = [p.strip() for p in parts.split(",") if p.strip()]
-    unknown = sorted(set(chosen) - {"table12", "table13", "speed"})
+    unknown = sorted(set(chosen) - set(known))
     if unknown or not chosen:
-        raise UserError(f"--parts: unknown part(s) {', '.join(unknown) or '(none)'}; choose from table12, table13, speed")
+        raise UserError(f"--parts: unknown part(s) {', '.join(unknown) or '(none)'}; choose from {', '.join(known)}")
+    if load > 0 and "load" not in chosen:
+        chosen.append("load")
+    if not (load_seconds > 0):
+        raise UserError(f"--load-seconds must be positive, got {load_seconds}")
     run_rhc_benchmark(
         repeats=_positive(repeats, "--repeats"),
         algorithms=parse_algorithms(algorithms),
@@ -253,6 +272,10 @@ def rhc_command(
         warm_start=warm_start,
         seed=seed,
         parts=chosen,
+        load=max(load, 1),
+        load_sizes=_positive_list(load_sizes, "--load-sizes"),
+        load_repeats=_positive(load_repeats, "--load-repeats"),
+        load_seconds=load_seconds,
         console=stdout_console(),
     )
 

@@ -417,20 +417,22 @@ def plan_horizon(
     t0 = time.perf_counter()
     with blas_limit(config.blas_threads):
         res = optimizer.minimize(objective, bounds, generations=int(config.generations), seed=rng, init=init)
-    t1 = time.perf_counter()
-    best = res.x.reshape(p, n, d)
-    extra = [("straight" if k == len(rows) - 1 else "previous", r.reshape(p, n, d)) for k, r in enumerate(clipped)]
-    extra += [(f"population {k + 1}", x.reshape(p, n, d))
-              for k, x in enumerate(_best_of_generation(last, POPULATION_CANDIDATES))]
-    inputs, verdict, proposed, fallback, chosen_cost = _safe_plan(best, x0, int(leader), cost, model, config, obstacles, extra)
-    refused = inputs is not best
-    t2 = time.perf_counter()
-    flat = inputs.reshape(1, -1)
+        t1 = time.perf_counter()
+        best = res.x.reshape(p, n, d)
+        extra = [("straight" if k == len(rows) - 1 else "previous", r.reshape(p, n, d)) for k, r in enumerate(clipped)]
+        extra += [(f"population {k + 1}", x.reshape(p, n, d))
+                  for k, x in enumerate(_best_of_generation(last, POPULATION_CANDIDATES))]
+        inputs, verdict, proposed, fallback, chosen_cost = _safe_plan(best, x0, int(leader), cost, model, config,
+                                                                      obstacles, extra)
+        refused = inputs is not best
+        t2 = time.perf_counter()
+        flat = inputs.reshape(1, -1)
+        tracking, penalty = float(cost.tracking(flat)[0]), float(cost.penalty(flat)[0])
     return HorizonPlan(
         inputs=inputs,
         cost=float(res.cost) if not refused else chosen_cost,
-        tracking=float(cost.tracking(flat)[0]),
-        penalty=float(cost.penalty(flat)[0]),
+        tracking=tracking,
+        penalty=penalty,
         compute_time=t2 - t0,
         result=res,
         verdict=verdict,
