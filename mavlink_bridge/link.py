@@ -238,3 +238,60 @@ class Link:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class LinkGroup:
+    """Several links as one (a ground station with vehicles on different ports or TCP
+    connections): :meth:`recv` merges them, :meth:`send` goes out on the link its target system
+    was heard on (system 0 or None: on every link). Same interface as :class:`Link`."""
+
+    def __init__(self, urls: list[str], **kwargs: Any) -> None:
+        if not urls:
+            raise ValueError("give at least one link URL")
+        self.links: list[Link] = []
+        try:
+            for url in urls:
+                self.links.append(Link(url, **kwargs))
+        except BaseException:
+            self.close()
+            raise
+        self.url = ", ".join(str(link.url) for link in self.links)
+        self._route: dict[int, Link] = {}
+
+    @property
+    def mav(self) -> Any:
+        return self.links[0].mav
+
+    @property
+    def stats(self) -> Counter[str]:
+        total: Counter[str] = Counter()
+        for link in self.links:
+            total.update(link.stats)
+        return total
+
+    def recv(self, timeout: float = 0.0) -> list[Any]:
+        if timeout > 0:
+            select.select(self.links, [], [], timeout)
+        out: list[Any] = []
+        for link in self.links:
+            for m in link.recv(0.0):
+                self._route[m.get_srcSystem()] = link
+                out.append(m)
+        return out
+
+    def send(self, msg: Any, target_system: int | None = None) -> int:
+        link = self._route.get(int(target_system)) if target_system else None
+        if link is not None:
+            return link.send(msg, target_system)
+        return sum(link.send(msg, target_system) for link in self.links)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+def open_link(urls: str | list[str], **kwargs: Any) -> "Link | LinkGroup":
+    """A :class:`Link` for one URL, a :class:`LinkGroup` for several."""
+    if isinstance(urls, str):
+        return Link(urls, **kwargs)
+    return Link(urls[0], **kwargs) if len(urls) == 1 else LinkGroup(list(urls), **kwargs)

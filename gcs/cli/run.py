@@ -42,16 +42,17 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
                           ready_timeout=ready_timeout, stage=not no_stage)
 
 
-def _fly(link_url: str, scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
+def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
          forward: Optional[str], context: dict, before=None) -> int:
     """Run the ground station on ``link_url`` and write every output; the exit code."""
     from gcs.flight_log import flight_metrics, load_flight
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
     from gcs.station.report import write_horizons_csv, write_report
-    from mavlink_bridge.link import Link
+    from mavlink_bridge.link import open_link
     from mavlink_bridge.tlog import TlogWriter
 
+    link_url = " ".join(link_urls)
     console = stdout_console()
     err = typer.echo
     tlog_path = folder / "flight.tlog"
@@ -59,7 +60,7 @@ def _fly(link_url: str, scenario, systems: list[int], folder: Path, options, spe
     clock = Clock(speedup)
     tlog = TlogWriter(tlog_path)
     try:
-        link = Link(link_url, tlog=tlog, clock=clock.now, forward=forward)
+        link = open_link(link_urls, tlog=tlog, clock=clock.now, forward=forward)
     except OSError as exc:
         tlog.close()
         raise UserError(f"cannot open {link_url}: {exc.strerror or exc}") from None
@@ -177,7 +178,7 @@ def run(
         started["t"] = time.monotonic()
 
     try:
-        code = _fly(f"udpin:127.0.0.1:{port}", sc, systems, folder, options, speedup, quiet, forward, context, before=start_vehicles)
+        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, before=start_vehicles)
     finally:
         vehicles.stop()
     if code:
@@ -185,7 +186,7 @@ def run(
 
 
 def connect(
-    url: str = typer.Argument(..., help="Where the vehicles are: udpin:127.0.0.1:14550 (they send to us), udpout:HOST:PORT or tcp:HOST:PORT."),
+    urls: list[str] = typer.Argument(..., help="Where the vehicles are, one or more: udpin:127.0.0.1:14550 (they send to us), udpout:HOST:PORT, tcp:HOST:PORT."),
     scenario: str = typer.Option(DEFAULT_SCENARIO, "--scenario", help="The scenario to fly."),
     sysids: Optional[str] = typer.Option(None, "--sysids", show_default="1..N", help="Comma-separated system ids, vehicle 1 first."),
     out: Optional[Path] = typer.Option(None, "--out", show_default="results/connect-<scenario name>", help="Output folder."),
@@ -204,13 +205,14 @@ def connect(
     from mavlink_bridge.link import parse_url
 
     sc = load_scenario(scenario)
-    parse_url(url)
+    for url in urls:
+        parse_url(url)
     options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage)
     systems = _parse_sysids(sysids, sc.n_vehicles)
     folder = out if out is not None else Path("results") / f"connect-{sc.name}"
     make_output_folder(folder)
-    context = {"scenario": sc.name, "command": "connect", "vehicles": url}
-    code = _fly(url, sc, systems, folder, options, speedup, quiet, forward, context)
+    context = {"scenario": sc.name, "command": "connect", "vehicles": " ".join(urls)}
+    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context)
     if code:
         raise typer.Exit(code)
 
