@@ -146,7 +146,7 @@ class FlightLog:
     gcs: set[int]
     """System ids of ground stations."""
     setpoint_times: dict[int, np.ndarray]
-    """Target system -> times a ground station sent it a setpoint."""
+    """Target system -> times (since ``t0``) a ground station sent it a setpoint."""
     dropped_fixes: int = 0
     """GLOBAL_POSITION_INT left out: no position yet (lat = lon = 0) or logged twice."""
 
@@ -432,7 +432,7 @@ def _setpoint_event(src: int, target: int, kind: str, run: list[tuple[float, Any
         frame = enum_name("MAV_FRAME", m.coordinate_frame, strip=True)
         detail = f"{frame}, type_mask {m.type_mask} ({_type_mask_uses(m.type_mask)})"
         if (m.type_mask & IGNORE_VELOCITY) != IGNORE_VELOCITY:
-            detail += f", first v = ({m.vx:g}, {m.vy:g}, {m.vz:g}) m/s"
+            detail += f", first v = ({m.vx + 0.0:g}, {m.vy + 0.0:g}, {m.vz + 0.0:g}) m/s"
         fields.update(frame=int(m.coordinate_frame), type_mask=int(m.type_mask))
     return Event(t, target, "setpoints", f"{src} → {target}: {len(run)} × {kind} over {span:.1f} s ({detail})", fields)
 
@@ -537,7 +537,7 @@ def flight_metrics(flight: FlightLog, scenario: Any = None, *, systems: Sequence
     ids = sorted(tracks)
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
-            res = _pair_extremes(*tracks[a], *tracks[b], limit)
+            res = closest_approach(*tracks[a], *tracks[b], limit)
             if res is None:
                 continue
             least, when, breaches = res
@@ -580,10 +580,11 @@ def _common_times(tracks: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
     return np.unique(np.concatenate(inside + [np.array([lo, hi])]))
 
 
-def _pair_extremes(ta: np.ndarray, pa: np.ndarray, tb: np.ndarray, pb: np.ndarray,
-                   limit: float | None) -> tuple[float, float, list[tuple[float, float, float, float]]] | None:
-    """Exact least distance of two piecewise-linear tracks over the span both are known, when
-    it happens, and the intervals closer than ``limit`` (start, end, least, time of least)."""
+def closest_approach(ta: np.ndarray, pa: np.ndarray, tb: np.ndarray, pb: np.ndarray, limit: float | None = None
+                     ) -> tuple[float, float, list[tuple[float, float, float, float]]] | None:
+    """Exact least distance of two piecewise-linear tracks (times ``t*`` strictly increasing,
+    points ``p*`` ``(k, 3)``) over the span both are known, when it happens, and the intervals
+    closer than ``limit`` as (start, end, least, time of least); None if the spans do not meet."""
     t = _common_times([(ta, pa), (tb, pb)])
     if t is None:
         return None
@@ -666,7 +667,7 @@ def _formation(out: FlightMetrics, flight: FlightLog, scenario: Any, tracks: dic
         out.formation_time = float(t[k] + min(max(s, 0.0), 1.0) * (t[k + 1] - t[k]))
     sent = [flight.setpoint_times[s] for s in out.systems if s in flight.setpoint_times and flight.setpoint_times[s].size]
     if sent:
-        out.start_time, out.start_reason = float(min(x[0] for x in sent)) - flight.t0, "first setpoint"
+        out.start_time, out.start_reason = float(min(x[0] for x in sent)), "first setpoint"
     else:
         out.start_time, out.start_reason = float(t[0]), "first moment every vehicle had a fix"
     if out.formation_time is not None:

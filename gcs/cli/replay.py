@@ -77,7 +77,7 @@ def _print_report(flight: "FlightLog", m: "FlightMetrics", sc: Any) -> None:
     from .common import stdout_console
 
     out = stdout_console()
-    say = lambda text="": out.print(text, highlight=False, markup=False)  # noqa: E731
+    say = lambda text="": out.print(text, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
     s = flight.stats
     when = datetime.fromtimestamp(flight.t0, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
     read = [f"{s.messages} messages over {flight.duration:.1f} s from {when}"]
