@@ -220,9 +220,12 @@ def totals_lines(result: SimulationResult) -> list[str]:
     sc, c, rhc, a = result.scenario, result.scenario.controller, result.rhc, result.assignment
     lines = []
     if result.breaches:
-        lines.append(f"SAFETY: {len(result.breaches)} breach{'es' if len(result.breaches) != 1 else ''} "
-                     f"of the limits (least separation {result.safety.least_distance:.4g} m < D_safe "
-                     f"{c.d_safe:g} m or a keep-out entered): this run is a failure")
+        pairs = sum(b.kind == "pair" for b in result.breaches)
+        parts = [f"{pairs} of D_safe {c.d_safe:g} m (least separation {result.safety.least_distance:.4g} m)"] if pairs else []
+        if len(result.breaches) > pairs:
+            parts.append(f"{len(result.breaches) - pairs} of an obstacle keep-out")
+        lines.append(f"SAFETY: {len(result.breaches)} breach{'es' if len(result.breaches) != 1 else ''}, "
+                     f"{' and '.join(parts)}: this run is a failure")
     if result.converged:
         lines.append(f"converged: yes, time to formation {rhc.time_to_formation:g} s "
                      f"({len(rhc.horizons)} horizons), final RMS error {result.final_error_rms:.3g} m "
@@ -233,13 +236,13 @@ def totals_lines(result: SimulationResult) -> list[str]:
     lines.append(f"distance flown {rhc.distance_flown:.2f} m vs straight-line lower bound "
                  f"{rhc.straight_line_distance:.2f} m (ratio {result.distance_ratio:.3f})")
     least = result.safety.least_distance  # recomputed from the flown path
-    below = " < D_safe: BREACH" if least < c.d_safe else ""
+    versus = f"< D_safe {c.d_safe:g} m: BREACH" if least < c.d_safe else f"(D_safe {c.d_safe:g} m)"
     if c.collisions:
-        lines.append(f"least separation {least:.4g} m (D_safe {c.d_safe:g} m{below}), "
+        lines.append(f"least separation {least:.4g} m {versus}, "
                      f"greatest {rhc.greatest_separation:.4g} m (D_com {c.d_com:g} m)")
     elif c.d_safe > 0:
-        lines.append(f"least separation {least:.4g} m (D_safe {c.d_safe:g} m{below}, enforced by the check; "
-                     f"collision penalties off), greatest {rhc.greatest_separation:.4g} m")
+        lines.append(f"least separation {least:.4g} m {versus}, greatest {rhc.greatest_separation:.4g} m "
+                     f"(collision penalties off, D_safe enforced by the plan check)")
     else:
         lines.append(f"least separation {least:.4g} m, greatest "
                      f"{rhc.greatest_separation:.4g} m (collision penalties off, D_safe 0)")
