@@ -20,9 +20,11 @@ segments keep every pair at least ``d_safe`` apart and every vehicle out of ever
 keep-out (exactly, :func:`gcs.safety.check_plan`; ``d_safe`` is the config's, whether the
 ``collisions`` penalties are on or not; 0 switches the pair check off). Otherwise it is
 refused and replaced by the cheapest (eq. (20)) candidate that passes: the plan with the
-vehicles involved slowed down or stopped (:func:`gcs.safety.yield_scales`), the whole plan
-scaled down (to 0: holding still, which keeps the current distances), the warm-start rows, the
-best members of the optimizer's last generation. :attr:`HorizonPlan.safety` says which
+vehicles involved slowed down or stopped one at a time, the leader keeping the right of way
+(:func:`gcs.safety.yield_scales`), the whole plan scaled down (to 0: holding still, which keeps
+the current distances, so a safe candidate always exists), the warm-start rows as they are and
+with the vehicles involved slowed, the best members of the optimizer's last generation. Only
+the ``m`` applied steps are checked (the rest is re-planned). :attr:`HorizonPlan.safety` says which
 happened; when the vehicles already start closer than ``d_safe`` no plan can be safe: the
 returned one brings no pair closer, and ``HorizonPlan.safe`` is False (the caller must check).
 
