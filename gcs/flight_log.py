@@ -90,9 +90,14 @@ class Event:
     kind: str
     """``mode``, ``arming``, ``status``, ``command``, ``ack``, ``request``, ``setpoints`` or ``text``."""
     text: str
-    """One line for people."""
+    """One line for people (:attr:`who` names the systems)."""
     fields: dict[str, Any] = field(default_factory=dict)
-    """The numbers behind it (command id, result, custom_mode, ...)."""
+    """The numbers behind it (command id, result, custom_mode, ...; ``from``: a sender)."""
+
+    @property
+    def who(self) -> str:
+        """``"255 → 2"`` for what one system sent another, else ``"2"``."""
+        return f"{self.fields['from']} → {self.system}" if "from" in self.fields else str(self.system)
 
 
 @dataclass
@@ -246,8 +251,8 @@ class _Builder:
         if m.type == MAV.MAV_TYPE_GCS:
             self.gcs.add(src)
             return
-        if m.autopilot == MAV.MAV_AUTOPILOT_INVALID or src in self.gcs:
-            return  # a camera, gimbal or other peripheral
+        if comp != AUTOPILOT_COMPONENT or m.autopilot == MAV.MAV_AUTOPILOT_INVALID or src in self.gcs:
+            return  # a camera, gimbal, companion computer or other peripheral
         self.heartbeat[src] = (m.type, m.autopilot)
         armed = bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
         new = (int(m.custom_mode), armed, int(m.system_status))
@@ -272,8 +277,9 @@ class _Builder:
         name = enum_name("MAV_CMD", command)
         detail = _command_detail(command, params, lambda n: self.mode(target, n))
         self.pending[(target, command)].append(t)
-        self.events.append(Event(t, target, "command", f"{src} → {target}: {name}{detail}",
-                                 {"from": src, "command": command, "name": name, "params": [float(p) for p in params],
+        self.events.append(Event(t, target, "command", f"{name}{detail}",
+                                 {"from": src, "command": command, "name": name,
+                                  "params": [float(p) if math.isfinite(p) else None for p in params],
                                   "message": via}))
 
     def on_COMMAND_LONG(self, t: float, src: int, comp: int, m: Any) -> None:
@@ -296,19 +302,19 @@ class _Builder:
                 times.clear()  # older unanswered repeats are answered by this ack too
                 break
         after = f" ({(t - sent) * 1e3:.0f} ms after it was sent)" if sent is not None else " (no command seen)"
-        self.events.append(Event(t, src, "ack", f"{src}: {name} → {result}{after}",
+        self.events.append(Event(t, src, "ack", f"{name} → {result}{after}",
                                  {"command": int(m.command), "name": name, "result": int(m.result),
                                   "result_name": result, "sent": sent}))
 
     def on_SET_MODE(self, t: float, src: int, comp: int, m: Any) -> None:
         self.events.append(Event(t, m.target_system, "command",
-                                 f"{src} → {m.target_system}: SET_MODE {self.mode(m.target_system, m.custom_mode)}",
+                                 f"SET_MODE {self.mode(m.target_system, m.custom_mode)}",
                                  {"from": src, "custom_mode": int(m.custom_mode), "message": "SET_MODE"}))
 
     def on_REQUEST_DATA_STREAM(self, t: float, src: int, comp: int, m: Any) -> None:
         stream = enum_name("MAV_DATA_STREAM", m.req_stream_id)
         what = f"{stream} at {m.req_message_rate} Hz" if m.start_stop else f"stop {stream}"
-        self.events.append(Event(t, m.target_system, "request", f"{src} → {m.target_system}: REQUEST_DATA_STREAM {what}",
+        self.events.append(Event(t, m.target_system, "request", f"REQUEST_DATA_STREAM {what}",
                                  {"from": src, "stream": int(m.req_stream_id), "rate": int(m.req_message_rate),
                                   "start": bool(m.start_stop)}))
 
@@ -323,7 +329,7 @@ class _Builder:
             self.events[k] = Event(e.t, e.system, e.kind, e.text + text, {**e.fields, "text": e.fields["text"] + text})
             return
         severity = enum_name("MAV_SEVERITY", m.severity, strip=True)
-        self.events.append(Event(t, src, "text", f"{src} {severity}: {text}",
+        self.events.append(Event(t, src, "text", f"{severity}: {text}",
                                  {"severity": int(m.severity), "severity_name": severity, "text": text}))
         if chunk_id:
             self.text_chunks[key] = len(self.events) - 1
@@ -434,7 +440,7 @@ def _setpoint_event(src: int, target: int, kind: str, run: list[tuple[float, Any
         if (m.type_mask & IGNORE_VELOCITY) != IGNORE_VELOCITY:
             detail += f", first v = ({m.vx + 0.0:g}, {m.vy + 0.0:g}, {m.vz + 0.0:g}) m/s"
         fields.update(frame=int(m.coordinate_frame), type_mask=int(m.type_mask))
-    return Event(t, target, "setpoints", f"{src} → {target}: {len(run)} × {kind} over {span:.1f} s ({detail})", fields)
+    return Event(t, target, "setpoints", f"{len(run)} × {kind} over {span:.1f} s ({detail})", fields)
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -650,17 +656,23 @@ def _formation(out: FlightMetrics, flight: FlightLog, scenario: Any, tracks: dic
     t = _common_times(chosen)
     if t is None:
         return
-    e = np.stack([_interp(t, tk, pk) for tk, pk in chosen]) - target[:, None, :]  # (vehicles, times, 3)
-    e2 = np.mean(np.sum(e * e, axis=2), axis=0)
+    e2 = np.zeros(t.size)  # one vehicle at a time: memory stays O(times)
+    for (tk, pk), goal in zip(chosen, target):
+        d = _interp(t, tk, pk) - goal
+        e2 += np.einsum("ij,ij->i", d, d)
+    e2 /= len(chosen)
     tol2 = out.error_tolerance ** 2
     above = np.flatnonzero(e2 >= tol2)
     if above.size == 0:
         out.formation_time = float(t[0])
     elif above[-1] < t.size - 1:
+        # The last interval that starts at or above the tolerance ends below it: on it the
+        # squared error is the convex quadratic A s² + 2 B s + e2[k], s in [0, 1].
         k = int(above[-1])
-        de = e[:, k + 1] - e[:, k]
+        ends = np.array([_interp(t[k:k + 2], tk, pk) - goal for (tk, pk), goal in zip(chosen, target)])  # (n, 2, 3)
+        de = ends[:, 1] - ends[:, 0]
         A = float(np.mean(np.sum(de * de, axis=1)))
-        B = float(np.mean(np.sum(e[:, k] * de, axis=1)))
+        B = float(np.mean(np.sum(ends[:, 0] * de, axis=1)))
         C = float(e2[k]) - tol2  # >= 0, and A + 2B + C < 0: one root in [0, 1)
         disc = math.sqrt(max(B * B - A * C, 0.0))
         s = C / (disc - B) if disc - B > 0 else 0.0

@@ -259,6 +259,17 @@ def test_synthetic_replay_cli_exit_1_on_the_breach_0_with_a_smaller_d_safe(monke
     assert doc["metrics"]["assignment"] == {"1": 2, "2": 3, "3": 1}
 
 
+def test_scenario_vehicles_can_be_other_system_ids_and_missing_ones_are_named(synth) -> None:
+    sc = load_scenario(SYNTH_SCENARIO)
+    m = flight_metrics(synth, sc, systems=[1, 2, 7])
+    assert m.systems == [1, 2] and m.missing == [7]
+    assert m.assignment == {1: 2, 2: 3}  # the two present, to the slots nearest their ends
+    assert m.final_error_max == pytest.approx(0.2, abs=0.01)
+    with pytest.raises(UserError, match="3 vehicles but 2 system ids"):
+        flight_metrics(synth, sc, systems=[1, 2])
+    assert flight_metrics(synth, sc, d_safe=1.0).breaches == []
+
+
 def test_synthetic_timeline(synth) -> None:
     acks = [(e.system, e.fields["name"], e.fields["result_name"]) for e in synth.events if e.kind == "ack"]
     assert acks[:6] == [(1, "MAV_CMD_DO_SET_MODE", "MAV_RESULT_ACCEPTED"), (2, "MAV_CMD_DO_SET_MODE", "MAV_RESULT_ACCEPTED"),

@@ -55,6 +55,9 @@ def replay(
         raise typer.Exit(1)
 
 
+_STATE_KINDS = ("mode", "arming", "status")
+
+
 def _json_default(o: Any) -> Any:
     import numpy as np
 
@@ -102,8 +105,16 @@ def _print_report(flight: "FlightLog", m: "FlightMetrics", sc: Any) -> None:
 
     say()
     say("Timeline (s since the first message)")
+    width = max((len(e.who) for e in flight.events), default=1)
+    lines: list[tuple[float, str, str, str]] = []
     for e in flight.events:
-        say(f"{e.t:9.2f}  {e.kind:9s}  {e.text}")
+        last = lines[-1] if lines else None
+        if last and e.kind in _STATE_KINDS and last[2] == "state" and last[0] == e.t and last[1] == e.who:
+            lines[-1] = (e.t, e.who, "state", f"{last[3]}, {e.text}")  # one HEARTBEAT's changes on one line
+        else:
+            lines.append((e.t, e.who, "state" if e.kind in _STATE_KINDS else e.kind, e.text))
+    for t, who, kind, text in lines:
+        say(f"{t:9.2f}  {who:>{width}}  {kind:9s}  {text}")
 
     say()
     say(f"Metrics from GLOBAL_POSITION_INT alone, in the {m.frame}")
