@@ -26,10 +26,12 @@ def replay(
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON document instead of the report."),
 ) -> None:
-    """Replay LOG: the systems on the link (ids, message counts, rates), a timeline of modes,
-    arming, commands and their acks, setpoints and STATUSTEXTs, and the metrics recomputed from
-    GLOBAL_POSITION_INT alone: the least separation of any two vehicles (which pair, when) and,
-    with --scenario, D_safe breaches, time to formation and the final formation error.
+    """Replay a .tlog: who was on the link, what happened, and the metrics from its telemetry.
+
+    Prints the systems (ids, message counts, rates), a timeline of modes, arming, commands and
+    their acks, setpoints and STATUSTEXTs, and the metrics recomputed from GLOBAL_POSITION_INT
+    alone: the least separation of any two vehicles (which pair, when) and, with --scenario,
+    D_safe breaches, time to formation and the final formation error.
 
     Exit code 1 when --scenario is given and its D_safe was broken, 2 on bad input.
     """
