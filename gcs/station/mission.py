@@ -223,7 +223,7 @@ class GroundStation:
             self.outcome.least_separation = dmin
             self.outcome.least_pair = (self.systems[i], self.systems[j])
         d_safe = self.scenario.controller.d_safe
-        if self.scenario.controller.collisions or d_safe > 0:
+        if d_safe > 0:  # as gcs.safety: only d_safe = 0 switches the check off
             if dmin < d_safe and len(self.outcome.breaches) < 100:
                 text = (f"SAFETY BREACH: vehicles {self.systems[i]} and {self.systems[j]} {dmin:.3f} m apart "
                         f"(D_safe {d_safe:g} m) at t = {now - self.t0:.2f} s")
@@ -379,8 +379,7 @@ class GroundStation:
                 solve_wall = time.perf_counter() - t_solve
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 # The check between the planner and the wire: exactly what will be sent.
-                verdict = check_plan(x_plan, velocities, T, config.d_safe if config.collisions else 0.0,
-                                     sc.obstacles)
+                verdict = check_plan(x_plan, velocities, T, config.d_safe, sc.obstacles)
                 planned_min = verdict.least_distance
                 if plan.refused:
                     self.outcome.plans_refused += 1
