@@ -1,0 +1,256 @@
+"""A fleet of simulated ArduPilot Copters in one process: sockets, the real-time loop, the clock.
+
+Each vehicle is its own MAVLink system (component 1) on its own UDP socket, sending to a ground
+station's address the way SITL's ``--out`` / ``udpclient`` does and answering whoever talks to
+it (:class:`mavlink_bridge.link.Link` ``udpout``). One background thread runs every vehicle:
+the physics and onboard controllers at ``physics_rate`` Hz (one numpy step for the fleet), the
+autopilot logic at 50 Hz, telemetry when due, and incoming datagrams as they arrive, all on the
+simulated clock (``speedup`` simulated seconds per wall second).
+
+    with SimulatedFleet(homes_on_line(3), out=("127.0.0.1", 14550), speedup=5) as fleet:
+        fleet.vehicles[0].sysid, fleet.vehicles[0].local_port
+        fleet.positions   # (N, 3) true NED metres from each vehicle's own origin (its home)
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from mavlink_bridge.link import Link
+
+from .autopilot import Autopilot
+from .clock import SimClock
+from .control import FleetControl
+from .homes import Home
+from .params import GCS_FAILSAFE_ACTIONS
+from .physics import FleetPhysics
+
+DEFAULT_ARM_DELAY = 8.0
+"""Simulated seconds before a vehicle can arm (SITL's EKF takes about 40; 8 keeps a user waiting less)."""
+AUTOPILOT_RATE = 50.0
+MAX_LAG = 1.0  # simulated seconds the loop may fall behind before it stops trying to catch up
+
+
+@dataclass(frozen=True)
+class VehicleInfo:
+    """A running vehicle: its system id, its socket and where it sends."""
+
+    sysid: int
+    local_host: str
+    local_port: int
+    out_host: str
+    out_port: int
+    home: Home
+
+
+class SimulatedFleet:
+    """``len(homes)`` simulated quadrotors (system ids ``sysid_base``...), run by :meth:`start`."""
+
+    def __init__(self, homes: Sequence[Home], *, sysid_base: int = 1, out: tuple[str, int] = ("127.0.0.1", 14550),
+                 out_port_step: int = 0, speedup: float = 1.0, arm_delay: float = DEFAULT_ARM_DELAY, seed: int = 0,
+                 wind: Sequence[float] = (0.0, 0.0, 0.0), noise: float = 0.0, gcs_failsafe: str = "continue",
+                 physics_rate: float = 100.0, params: dict[str, float] | None = None) -> None:
+        homes = list(homes)
+        n = len(homes)
+        if not 1 <= n <= 250:
+            raise ValueError(f"a fleet has 1 to 250 vehicles, got {n}")
+        if not 1 <= sysid_base or sysid_base + n - 1 > 254:
+            raise ValueError(f"system ids {sysid_base}..{sysid_base + n - 1} must lie within 1..254")
+        host, port = out[0], int(out[1])
+        last_port = port + (n - 1) * int(out_port_step)
+        if not (1 <= port <= 65535 and 1 <= last_port <= 65535):
+            raise ValueError(f"ports {port}..{last_port} (--out-port-step {out_port_step}) must lie within 1..65535")
+        if not math.isfinite(arm_delay) or arm_delay < 0:
+            raise ValueError(f"arm delay must be >= 0 seconds, got {arm_delay}")
+        if gcs_failsafe not in GCS_FAILSAFE_ACTIONS:
+            raise ValueError(f"gcs failsafe must be one of {', '.join(GCS_FAILSAFE_ACTIONS)}, got {gcs_failsafe!r}")
+        if not physics_rate >= 100.0:
+            raise ValueError(f"physics rate must be at least 100 Hz, got {physics_rate}")
+        wind = tuple(float(w) for w in wind)
+        if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
+            raise ValueError(f"wind must be three finite numbers (north, east, down m/s), got {wind}")
+        self.homes = homes
+        self.sysid_base = int(sysid_base)
+        self.out = (host, port)
+        self.out_port_step = int(out_port_step)
+        self.clock = SimClock(speedup)
+        self.arm_delay = float(arm_delay)
+        self.dt = 1.0 / float(physics_rate)
+        self.phys = FleetPhysics(n, wind_ned=wind, noise=noise, seed=seed,
+                                 yaw0=np.radians([h.heading for h in homes]))
+        self.ctl = FleetControl(self.phys)
+        self._overrides = {"FS_GCS_ENABLE": GCS_FAILSAFE_ACTIONS[gcs_failsafe], "SIM_SPEEDUP": float(speedup),
+                           **_wind_params(wind), **(params or {})}
+        self.links: list[Link] = []
+        self.autopilots: list[Autopilot] = []
+        self.vehicles: list[VehicleInfo] = []
+        self.t = 0.0
+        self.steps = 0
+        self.lag_resets = 0
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "SimulatedFleet":
+        """Open the sockets and run the fleet in a background thread (simulated time 0 is now)."""
+        if self._thread is not None:
+            raise RuntimeError("fleet already started")
+        host, port = self.out
+        unix0 = time.time()
+        try:
+            for k, home in enumerate(self.homes):
+                sysid = self.sysid_base + k
+                out_port = port + k * self.out_port_step
+                link = Link(f"udpout:{host}:{out_port}", system=sysid, component=1)
+                self.links.append(link)
+                lhost, lport = link.local_address
+                self.vehicles.append(VehicleInfo(sysid, lhost, lport, host, out_port, home))
+                self.autopilots.append(Autopilot(k, sysid, home, self.ctl, arm_delay=self.arm_delay,
+                                                 send=self._sender(link), params=self._overrides, unix_time0=unix0))
+        except BaseException:
+            self._close_links()
+            raise
+        self.clock.start()
+        self._thread = threading.Thread(target=self._run, name="vehicle-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the loop and close every socket (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self._close_links()
+
+    def __enter__(self) -> "SimulatedFleet":
+        return self.start() if self._thread is None else self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def error(self) -> BaseException | None:
+        """The exception that ended the loop, if one did."""
+        return self._error
+
+    def _close_links(self) -> None:
+        for link in self.links:
+            link.close()
+
+    @staticmethod
+    def _sender(link: Link):
+        def send(msg: Any, target: int | None = None) -> None:
+            link.send(msg, target)
+        return send
+
+    # ------------------------------------------------------------------ state for tests and tools
+    def sim_time(self) -> float:
+        """Simulated seconds the fleet has run (its vehicles' boot time)."""
+        return self.t
+
+    @property
+    def positions(self) -> np.ndarray:
+        """True positions (N, 3), NED metres from each vehicle's own origin (its boot point, its home)."""
+        with self._lock:
+            return self.phys.pos.copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """True velocities (N, 3), NED m/s."""
+        with self._lock:
+            return self.phys.vel.copy()
+
+    @property
+    def attitudes(self) -> np.ndarray:
+        """True roll, pitch, yaw (N, 3), radians."""
+        with self._lock:
+            return self.phys.att.copy()
+
+    def snapshot(self) -> dict[str, np.ndarray | float]:
+        """Simulated time, true positions, velocities and attitudes, taken together."""
+        with self._lock:
+            return {"t": self.t, "pos": self.phys.pos.copy(), "vel": self.phys.vel.copy(), "att": self.phys.att.copy()}
+
+    def wait_until(self, sim_time: float, timeout: float | None = None) -> bool:
+        """Block until the simulation reaches ``sim_time`` (False on a wall-clock ``timeout``)."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.t < sim_time:
+            if not self.running or (end is not None and time.monotonic() > end):
+                return self.t >= sim_time
+            time.sleep(min(0.005, self.clock.wall_delay(sim_time - self.t) + 0.001))
+        return True
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # surfaced through .error; the thread must not die silently
+            self._error = exc
+            raise
+
+    def _loop(self) -> None:
+        dt = self.dt
+        ap_every = max(1, int(round(1.0 / (dt * AUTOPILOT_RATE))))
+        socks = [link.sock for link in self.links]
+        by_fd = {link.sock.fileno(): k for k, link in enumerate(self.links)}
+        while not self._stop.is_set():
+            target = self.clock.now()
+            if target - self.t > MAX_LAG:
+                # overloaded: let simulated time slip rather than run a burst of catch-up steps
+                self.clock.rebase(self.t)
+                self.lag_resets += 1
+                target = self.clock.now()
+            n_steps = 0
+            while self.t + dt <= target and n_steps < 50:
+                with self._lock:
+                    self.ctl.step(dt)
+                    self.t += dt
+                    self.steps += 1
+                    if self.steps % ap_every == 0:
+                        for ap in self.autopilots:
+                            ap.tick(self.t)
+                    for ap, link in zip(self.autopilots, self.links):
+                        ap.now = self.t
+                        for msg in ap.telemetry.due(self.t):
+                            link.send(msg)
+                n_steps += 1
+                if n_steps % 5 == 0:
+                    self._receive(socks, by_fd, 0.0)
+            wait = self.clock.wall_delay(self.t + dt - self.clock.now())
+            self._receive(socks, by_fd, min(wait, 0.02))
+
+    def _receive(self, socks: list, by_fd: dict[int, int], timeout: float) -> None:
+        try:
+            ready, _, _ = select.select(socks, [], [], max(timeout, 0.0))
+        except (OSError, ValueError):
+            return
+        for sock in ready:
+            k = by_fd[sock.fileno()]
+            msgs = self.links[k].recv(0.0)
+            if msgs:
+                with self._lock:
+                    for msg in msgs:
+                        self.autopilots[k].handle(msg, self.t)
+
+
+def _wind_params(wind: tuple[float, float, float]) -> dict[str, float]:
+    """SIM_WIND_SPD / SIM_WIND_DIR (the direction the wind comes from, deg) / SIM_WIND_DIR_Z for a NED wind."""
+    n, e, d = wind
+    speed = math.sqrt(n * n + e * e + d * d)
+    if speed == 0:
+        return {"SIM_WIND_SPD": 0.0}
+    return {"SIM_WIND_SPD": speed, "SIM_WIND_DIR": math.degrees(math.atan2(-e, -n)) % 360.0,
+            "SIM_WIND_DIR_Z": math.degrees(math.asin(-d / speed))}
