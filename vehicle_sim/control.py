@@ -166,133 +166,108 @@ class FleetControl:
 
     # ------------------------------------------------------------------ the loop
     def step(self, dt: float) -> None:
-        """Update every row's desired state, demand, attitude and thrust targets; then the airframe."""
+        """Update every row's desired state, demand, attitude and thrust targets; then the airframe.
+
+        Every row is computed and the kinds are applied as masks (cheaper than indexing for the
+        small fleets this runs; the desired state of an IDLE row is reset when it starts again)."""
         phys = self.phys
         pe, ve = phys.pos_est, phys.vel
         yaw_now = phys.att[:, 2]
         kind = self.kind
         pva = kind == PVA
-        vert = pva | (kind == ANGLE)
         idle = kind == IDLE
+        angle_rows = kind == ANGLE
+        fp = pva.astype(float)
+        fv = 1.0 - idle.astype(float)
+        hm = self.h_mode
+        posxy = ((hm == H_POS) | (hm == H_POSVEL)).astype(float)
+        accrows = pva & (hm == H_ACC)
+        posz = (self.v_mode == V_POS).astype(float)
+        tp, tv, ta = self.t_pos, self.t_vel, self.t_acc
+        dp, dv, da = self.d_pos, self.d_vel, self.d_acc
 
-        # ---- horizontal shaping (PVA rows)
-        if pva.any():
-            hm = self.h_mode
-            posrows = pva & ((hm == H_POS) | (hm == H_POSVEL))
-            self.t_pos[posrows, :2] += self.t_vel[posrows, :2] * dt
-            kpa = self.jmax_xy / self.amax_xy
-            e = self.t_pos[:, :2] - self.d_pos[:, :2]
-            corr = limit_norm(sqrt_controller_2d(e, 0.5 * kpa, 0.5 * self.amax_xy, dt), self.vmax_xy)
-            vcmd = np.where(posrows[:, None], corr + self.t_vel[:, :2], self.t_vel[:, :2])
-            atgt = sqrt_controller_2d(vcmd - self.d_vel[:, :2], kpa, self.jmax_xy, dt) + self.t_acc[:, :2]
-            accrows = pva & (hm == H_ACC)
-            atgt[accrows] = self.t_acc[accrows, :2]
-            atgt = limit_norm(atgt, self.amax_xy)
-            da = limit_norm(atgt - self.d_acc[:, :2], self.jmax_xy * dt)
-            new_acc = self.d_acc[:, :2] + da
-            self.d_acc[pva, :2] = new_acc[pva]
-            self.d_vel[pva, :2] += self.d_acc[pva, :2] * dt
-            self.d_pos[pva, :2] += self.d_vel[pva, :2] * dt
-
-        # ---- vertical shaping (PVA and ANGLE rows)
-        if vert.any():
-            kpz = self.jmax_z / self.amax_z
-            posz = vert & (self.v_mode == V_POS)
-            self.t_pos[posz, 2] += self.t_vel[posz, 2] * dt
-            ez = self.t_pos[:, 2] - self.d_pos[:, 2]
-            corr = _clip(sqrt_controller(ez, 0.5 * kpz, 0.5 * self.amax_z, dt), -self.vmax_up, self.vmax_dn)
-            vcmd = np.where(posz, corr + self.t_vel[:, 2], self.t_vel[:, 2])
-            atgt = sqrt_controller(vcmd - self.d_vel[:, 2], kpz, self.jmax_z, dt) + self.t_acc[:, 2]
-            accz = pva & (self.h_mode == H_ACC)
-            atgt[accz] = self.t_acc[accz, 2]
-            atgt = _clip(atgt, -self.amax_z, self.amax_z)
-            new_acc = self.d_acc[:, 2] + _clip(atgt - self.d_acc[:, 2], -self.jmax_z * dt, self.jmax_z * dt)
-            self.d_acc[vert, 2] = new_acc[vert]
-            self.d_vel[vert, 2] += self.d_acc[vert, 2] * dt
-            self.d_pos[vert, 2] += self.d_vel[vert, 2] * dt
+        # ---- shaping of the desired state: horizontal (2-D, WPNAV limits) ...
+        tp[:, :2] += tv[:, :2] * (dt * posxy)[:, None]
+        kpa = self.jmax_xy / self.amax_xy
+        corr = limit_norm(sqrt_controller_2d(tp[:, :2] - dp[:, :2], 0.5 * kpa, 0.5 * self.amax_xy, dt), self.vmax_xy)
+        vcmd = tv[:, :2] + corr * posxy[:, None]
+        atgt = sqrt_controller_2d(vcmd - dv[:, :2], kpa, self.jmax_xy, dt) + ta[:, :2]
+        atgt = limit_norm(np.where(accrows[:, None], ta[:, :2], atgt), self.amax_xy)
+        da[:, :2] += limit_norm(atgt - da[:, :2], self.jmax_xy * dt)
+        dv[:, :2] += da[:, :2] * dt
+        dp[:, :2] += dv[:, :2] * dt
+        # ... and vertical (speed up / down limits)
+        tp[:, 2] += tv[:, 2] * dt * posz
+        kpz = self.jmax_z / self.amax_z
+        corr_z = _clip(sqrt_controller(tp[:, 2] - dp[:, 2], 0.5 * kpz, 0.5 * self.amax_z, dt), -self.vmax_up, self.vmax_dn)
+        atgt_z = sqrt_controller(tv[:, 2] + corr_z * posz - dv[:, 2], kpz, self.jmax_z, dt) + ta[:, 2]
+        atgt_z = _clip(np.where(accrows, ta[:, 2], atgt_z), -self.amax_z, self.amax_z)
+        jz = self.jmax_z * dt
+        da[:, 2] += _clip(atgt_z - da[:, 2], -jz, jz)
+        dv[:, 2] += da[:, 2] * dt
+        dp[:, 2] += dv[:, 2] * dt
 
         # ---- tracking: position P + velocity PI -> acceleration demand
-        a_dem = np.zeros((self.n, 3))
-        ep = self.d_pos[:, :2] - pe[:, :2]
-        ep_lim = limit_norm(ep, POS_ERROR_MAX_XY)
-        self.d_pos[pva, :2] = pe[pva, :2] + ep_lim[pva]
-        ev = self.d_vel[:, :2] + self.kp_xy[:, None] * ep_lim - ve[:, :2]
-        self.i_xy[pva] = limit_norm(self.i_xy + self.ki_xy[:, None] * ev * dt, VEL_I_MAX_XY)[pva]
-        self.i_xy[~pva] = 0.0
-        a_dem[:, :2] = np.where(pva[:, None], self.d_acc[:, :2] + self.kv_xy[:, None] * ev + self.i_xy, 0.0)
+        ep = limit_norm(dp[:, :2] - pe[:, :2], POS_ERROR_MAX_XY)
+        dp[:, :2] = pe[:, :2] + ep
+        ev = dv[:, :2] + self.kp_xy[:, None] * ep - ve[:, :2]
+        self.i_xy = limit_norm(self.i_xy + self.ki_xy[:, None] * ev * dt, VEL_I_MAX_XY) * fp[:, None]
+        a_xy = (da[:, :2] + self.kv_xy[:, None] * ev + self.i_xy) * fp[:, None]
+        epz = _clip(dp[:, 2] - pe[:, 2], -POS_ERROR_MAX_Z, POS_ERROR_MAX_Z)
+        dp[:, 2] = pe[:, 2] + epz
+        evz = dv[:, 2] + self.kp_z * epz - ve[:, 2]
+        self.i_z = _clip(self.i_z + self.ki_z * evz * dt, -VEL_I_MAX_Z, VEL_I_MAX_Z) * fv
+        a_z = (da[:, 2] + self.kv_z * evz + self.i_z) * fv
+        self.a_dem = np.column_stack([a_xy, a_z])
 
-        epz = _clip(self.d_pos[:, 2] - pe[:, 2], -POS_ERROR_MAX_Z, POS_ERROR_MAX_Z)
-        self.d_pos[vert, 2] = pe[vert, 2] + epz[vert]
-        evz = self.d_vel[:, 2] + self.kp_z * epz - ve[:, 2]
-        self.i_z = np.where(vert, _clip(self.i_z + self.ki_z * evz * dt, -VEL_I_MAX_Z, VEL_I_MAX_Z), 0.0)
-        a_dem[:, 2] = np.where(vert, self.d_acc[:, 2] + self.kv_z * evz + self.i_z, 0.0)
-        self.a_dem = a_dem
-
-        # ---- yaw goal per behaviour (PVA rows); ANGLE rows take theirs from the attitude target
+        # ---- yaw goal: turn at a rate, or face the desired velocity when moving (> 5 % of max speed)
         rate_rows = self.yaw_mode == YAW_RATE
-        self.yaw_goal[rate_rows] = wrap_pi(self.yaw_goal[rate_rows] + self.yaw_rate_goal[rate_rows] * dt)
-        travel = pva & (self.yaw_mode == YAW_TRAVEL)
-        if travel.any():
-            sp = np.hypot(self.d_vel[:, 0], self.d_vel[:, 1])
-            moving = travel & (sp > 0.05 * self.vmax_xy)
-            self.yaw_goal[moving] = np.arctan2(self.d_vel[moving, 1], self.d_vel[moving, 0])
+        self.yaw_goal = wrap_pi(self.yaw_goal + self.yaw_rate_goal * (dt * rate_rows))
+        moving = pva & (self.yaw_mode == YAW_TRAVEL) & (np.hypot(dv[:, 0], dv[:, 1]) > 0.05 * self.vmax_xy)
+        self.yaw_goal = np.where(moving, np.arctan2(dv[:, 1], dv[:, 0]), self.yaw_goal)
 
         # ---- lean angles from the horizontal demand, in the heading frame
-        g_eff = GRAVITY - a_dem[:, 2]
+        g_eff = GRAVITY - a_z
         g_lean = np.maximum(g_eff, 0.2 * GRAVITY)
-        a_h = limit_norm(a_dem[:, :2], g_lean * np.tan(self.angle_max))
+        a_h = limit_norm(a_xy, g_lean * np.tan(self.angle_max))
         heading = self.att_tgt[:, 2]
         ch, sh = np.cos(heading), np.sin(heading)
-        a_fwd = a_h[:, 0] * ch + a_h[:, 1] * sh
-        a_rgt = -a_h[:, 0] * sh + a_h[:, 1] * ch
-        pitch = np.arctan2(-a_fwd, g_lean)
-        roll = np.arctan2(a_rgt * np.cos(pitch), g_lean)
-        goal = np.stack([roll, pitch, self.yaw_goal], axis=1)
-
-        angle_rows = kind == ANGLE
-        if angle_rows.any():
-            # the target attitude turns at the given body rates (feed-forward, or rates alone)
-            self.ang_goal[angle_rows] += self.ang_rates[angle_rows] * dt
-            self.ang_goal[:, 2] = wrap_pi(self.ang_goal[:, 2])
-            goal[angle_rows] = self.ang_goal[angle_rows]
-        goal[idle, 0:2] = 0.0
-        goal[idle, 2] = yaw_now[idle]
-        # total tilt within ANGLE_MAX
+        pitch = np.arctan2(-(a_h[:, 0] * ch + a_h[:, 1] * sh), g_lean)
+        roll = np.arctan2((a_h[:, 1] * ch - a_h[:, 0] * sh) * np.cos(pitch), g_lean)
+        goal = np.column_stack([roll, pitch, self.yaw_goal])
+        # ANGLE rows: the target attitude, turning at the given body rates (feed-forward, or rates alone)
+        self.ang_goal += self.ang_rates * (dt * angle_rows)[:, None]
+        self.ang_goal[:, 2] = wrap_pi(self.ang_goal[:, 2])
+        goal = np.where(angle_rows[:, None], self.ang_goal, goal)
+        level_now = np.column_stack([np.zeros(self.n), np.zeros(self.n), yaw_now])
+        goal = np.where(idle[:, None], level_now, goal)
         tilt = np.arccos(_clip(np.cos(goal[:, 0]) * np.cos(goal[:, 1]), -1.0, 1.0))
-        over = tilt > self.angle_max
-        if over.any():
-            goal[over, :2] *= (self.angle_max[over] / tilt[over])[:, None]
+        goal[:, :2] *= np.minimum(1.0, self.angle_max / np.maximum(tilt, 1e-9))[:, None]
 
         # ---- attitude input shaping (ATC_INPUT_TC, ATC_ACCEL_*_MAX, yaw slew)
         err = wrap_pi(goal - self.att_tgt)
-        k = 1.0 / self.input_tc
-        rate = np.empty((self.n, 3))
-        rate[:, 0] = sqrt_controller(err[:, 0], k, self.accel_rp_max, dt)
-        rate[:, 1] = sqrt_controller(err[:, 1], k, self.accel_rp_max, dt)
-        rate[:, 2] = sqrt_controller(err[:, 2], k, self.accel_y_max, dt)
+        k = (1.0 / self.input_tc)[:, None]
+        limits = np.column_stack([self.accel_rp_max, self.accel_rp_max, self.accel_y_max])
+        rate = sqrt_controller(err, k, limits, dt)
         slew = np.where(rate_rows, np.maximum(self.yaw_slew, np.abs(self.yaw_rate_goal)), self.yaw_slew)
         slew = np.where(angle_rows, np.inf, slew)
         rate[:, 2] = _clip(rate[:, 2], -slew, slew)
-        self.att_tgt = self.att_tgt + rate * dt
-        self.att_tgt[:, 2] = wrap_pi(self.att_tgt[:, 2])
-        self.att_tgt[idle] = np.stack([np.zeros(idle.sum()), np.zeros(idle.sum()), yaw_now[idle]], axis=1)
-        rate[idle] = 0.0
-        self.att_tgt_rate = rate
+        att = self.att_tgt + rate * dt
+        att[:, 2] = wrap_pi(att[:, 2])
+        self.att_tgt = np.where(idle[:, None], level_now, att)
+        self.att_tgt_rate = rate * fv[:, None]
 
-        # ---- collective thrust with angle boost
+        # ---- collective thrust with angle boost (idle: MOT_SPIN_ARM when armed, nothing disarmed)
         tmax = phys.air.thrust_max
         tilt_now = np.maximum(np.cos(phys.att[:, 0]) * np.cos(phys.att[:, 1]), 0.5)
-        thrust = np.maximum(g_eff, 0.0) / tilt_now
-        t_min = throttle_to_thrust(self.spin_min, self.expo) * tmax
-        thrust = _clip(thrust, t_min, tmax)
+        thrust = _clip(np.maximum(g_eff, 0.0) / tilt_now, throttle_to_thrust(self.spin_min, self.expo) * tmax, tmax)
         raw = angle_rows & ~np.isnan(self.ang_thrust)
         if raw.any():
-            thrust[raw] = throttle_to_thrust(_clip(self.ang_thrust[raw], 0.0, 1.0), self.expo) * tmax
-        idle_thrust = throttle_to_thrust(self.spin_arm, self.expo) * tmax
-        thrust[idle] = np.where(self.armed[idle], idle_thrust, 0.0)
-        self.thrust_cmd = thrust
+            thrust = np.where(raw, throttle_to_thrust(np.nan_to_num(self.ang_thrust), self.expo) * tmax, thrust)
+        idle_thrust = np.where(self.armed, throttle_to_thrust(self.spin_arm, self.expo) * tmax, 0.0)
+        self.thrust_cmd = np.where(idle, idle_thrust, thrust)
 
-        phys.step(dt, self.att_tgt, thrust)
+        phys.step(dt, self.att_tgt, self.thrust_cmd)
 
     def throttle(self) -> np.ndarray:
         """Each row's throttle (0..1) as a ground station sees it (VFR_HUD.throttle)."""

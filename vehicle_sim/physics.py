@@ -8,8 +8,9 @@ the motors' time constant, and the body is pushed by thrust, gravity and drag on
 relative to the air (wind plus seeded gusts). The ground (down = 0) stops a vehicle that does
 not produce more than its weight.
 
-The onboard position estimate is the true position plus a seeded Gauss-Markov error (GPS-like
-wander, ``noise`` metres one sigma): what the autopilot controls and reports.
+The onboard position estimate is the true position plus a seeded, smooth error (a Gauss-Markov
+wander of ``noise`` metres one sigma, 1.5 x vertically, correlated over a minute and smoothed
+over 5 s as an EKF would): what the autopilot controls and reports.
 """
 
 from __future__ import annotations
@@ -77,10 +78,11 @@ class FleetPhysics:
         if noise < 0.0:
             raise ValueError(f"noise must be >= 0 metres, got {noise}")
         self.noise = float(noise)
-        self.noise_tc = 10.0
-        self.est_err = self.rng.normal(0.0, self.noise, (n, 3)) if self.noise > 0 else np.zeros((n, 3))
-        if self.noise > 0:
-            self.est_err[:, 2] *= 1.5
+        self.noise_tc = 60.0      # s: correlation time of the GPS-like wander
+        self.noise_smooth = 5.0   # s: the EKF's smoothing of it
+        self.noise_sigma = np.array([1.0, 1.0, 1.5]) * self.noise
+        self._wander = self.rng.normal(0.0, 1.0, (n, 3)) * self.noise_sigma if self.noise > 0 else np.zeros((n, 3))
+        self.est_err = self._wander.copy()
 
     # ------------------------------------------------------------------ estimate
     @property
@@ -109,8 +111,8 @@ class FleetPhysics:
             self.gust += -self.gust * a + self.rng.normal(0.0, self.gust_sigma * np.sqrt(2.0 * a), (self.n, 3))
         if self.noise > 0.0:
             a = dt / self.noise_tc
-            sig = np.array([1.0, 1.0, 1.5]) * self.noise
-            self.est_err += -self.est_err * a + self.rng.normal(0.0, 1.0, (self.n, 3)) * sig * np.sqrt(2.0 * a)
+            self._wander += -self._wander * a + self.rng.normal(0.0, 1.0, (self.n, 3)) * self.noise_sigma * np.sqrt(2.0 * a)
+            self.est_err += (self._wander - self.est_err) * (dt / self.noise_smooth)
 
         zb = body_z_axis(self.att)
         v_air = self.air_velocity
