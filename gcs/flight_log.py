@@ -700,3 +700,16 @@ def flight_summary(flight: FlightLog, metrics: FlightMetrics | None = None) -> d
         "metrics": metrics.to_dict() if metrics is not None else None,
     }
 
+
+
+def setpoint_rates(flight: FlightLog) -> dict[int, dict[str, float]]:
+    """Per target system: setpoints received from a ground station per second over the span
+    they were streamed (``rate``: (count − 1) / span), the longest gap between two, and the count."""
+    out: dict[int, dict[str, float]] = {}
+    for s, t in sorted(flight.setpoint_times.items()):
+        if t.size < 2:
+            continue
+        span = float(t[-1] - t[0])
+        out[s] = {"rate": (t.size - 1) / span if span > 0 else math.inf,
+                  "max_gap": float(np.diff(t).max()), "count": int(t.size)}
+    return out

@@ -62,6 +62,11 @@ def request_message(message_id: int) -> Command:
     return Command(MAV.MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
 
 
+def param_request_read(codec: Any, target_system: int, name: str) -> Any:
+    """PARAM_REQUEST_READ of the parameter called ``name`` (answered by a PARAM_VALUE)."""
+    return codec.param_request_read_encode(int(target_system), 1, name.encode(), -1)
+
+
 PENDING, ACCEPTED, REJECTED, NO_ACK = "pending", "accepted", "rejected", "no ack"
 
 

@@ -87,7 +87,14 @@ class HomePosition:
     altitude: float
 
 
-Telemetry = Heartbeat | GlobalPosition | Attitude | CommandAck | StatusText | HomePosition
+@dataclass(frozen=True)
+class ParamValue:
+    system: int
+    name: str
+    value: float
+
+
+Telemetry = Heartbeat | GlobalPosition | Attitude | CommandAck | StatusText | HomePosition | ParamValue
 
 
 def result_name(result: int) -> str:
@@ -122,6 +129,9 @@ def decode(msg: Any) -> Telemetry | None:
     if kind == "STATUSTEXT":
         text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
         return StatusText(src, msg.severity, text.rstrip("\x00"))
+    if kind == "PARAM_VALUE":
+        name = msg.param_id.decode(errors="replace") if isinstance(msg.param_id, bytes) else str(msg.param_id)
+        return ParamValue(src, name.rstrip("\x00"), float(msg.param_value))
     if kind == "HOME_POSITION":
         return HomePosition(src, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
     return None

@@ -45,7 +45,7 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
 def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
          forward: Optional[str], context: dict, before=None) -> int:
     """Run the ground station on ``link_url`` and write every output; the exit code."""
-    from gcs.flight_log import flight_metrics, load_flight
+    from gcs.flight_log import flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
     from gcs.station.report import write_horizons_csv, write_report
@@ -97,6 +97,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
         flight = load_flight(tlog_path)
         m = flight_metrics(flight, scenario=scenario, systems=systems)
         metrics = m.to_dict()
+        metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
     context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
                    encoder=options.encoder, link=link_url)
     write_horizons_csv(outcome.rows, folder / "horizons.csv")
@@ -116,7 +117,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
         f"{scenario.name}: {'formation reached' if outcome.reached else 'formation NOT reached'}"
         + (f" in {outcome.time_to_formation:.2f} s" if outcome.time_to_formation is not None else "")
         + f"; least separation {_m(m.get('least_separation'))} m from the tlog (D_safe {scenario.controller.d_safe:g} m)"
-        + f"; setpoints {_rate(outcome, station)} Hz per vehicle; results in {folder}/",
+        + f"; setpoints {_rate(m)} Hz per vehicle; results in {folder}/",
         highlight=False,
     )
     if interrupted:
@@ -131,13 +132,10 @@ def _m(x) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
 
-def _rate(outcome, station) -> str:
-    rows = outcome.rows
-    if not rows or outcome.reconfigure_started is None:
-        return "n/a"
-    span = (station.clock.now() - station.t0) - outcome.reconfigure_started
-    n = [c for c in outcome.setpoints_sent.values()]
-    return f"{min(n) / max(span, 1e-9):.1f}" if n else "n/a"
+def _rate(metrics: dict) -> str:
+    """The slowest vehicle's setpoint rate in the tlog (Hz of the run's clock)."""
+    rates = [r["rate"] for r in (metrics.get("setpoint_rates") or {}).values()]
+    return f"{min(rates):.1f}" if rates else "n/a"
 
 
 def run(

@@ -13,7 +13,7 @@ import numpy as np
 
 from mavlink_bridge.dialect import mode_name
 from mavlink_bridge.frames import Site, ned_to_enu
-from mavlink_bridge.telemetry import Attitude, GlobalPosition, Heartbeat, HomePosition, StatusText, Telemetry
+from mavlink_bridge.telemetry import Attitude, GlobalPosition, Heartbeat, HomePosition, ParamValue, StatusText, Telemetry
 
 
 @dataclass
@@ -33,6 +33,7 @@ class VehicleState:
     home: tuple[float, float, float] | None = None
     texts: list[tuple[float, int, str]] = field(default_factory=list)
     fixes: int = 0
+    params: dict[str, float] = field(default_factory=dict)
 
     @property
     def mode_name(self) -> str:
@@ -74,6 +75,8 @@ class FleetState:
             v.yaw = record.yaw
         elif isinstance(record, HomePosition):
             v.home = (record.latitude, record.longitude, record.altitude)
+        elif isinstance(record, ParamValue):
+            v.params[record.name] = record.value
         elif isinstance(record, StatusText):
             v.texts.append((now, record.severity, record.text))
         return v

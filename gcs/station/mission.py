@@ -38,6 +38,7 @@ from mavlink_bridge.telemetry import CommandAck, StatusText, decode
 from .attitude_loop import AttitudeLoop
 from .clock import Clock
 from .fleet_state import FleetState
+from .vehicle_limits import PARAMETERS, VehicleLimits
 
 
 class MissionError(RuntimeError):
@@ -151,10 +152,12 @@ class GroundStation:
         self._on_horizon = on_horizon
         self._velocity: dict[int, np.ndarray] = {}
         """Current velocity setpoint of each system (scenario frame); streamed by :meth:`pump`."""
-        self._last_heartbeat = -math.inf
-        self._last_setpoints = -math.inf
+        self._next_heartbeat = -math.inf
+        self._next_setpoints = -math.inf
         self._attitude = AttitudeLoop()
         self._window_min = math.inf
+        self.limits = VehicleLimits()
+        """What the vehicles can fly (their WPNAV_* parameters once read); plans are shaped to it."""
         self.t0 = self.clock.now()
 
     # ------------------------------------------------------------------ plumbing
@@ -165,21 +168,22 @@ class GroundStation:
             self._on_event(t, text)
 
     def pump(self, duration: float = 0.0) -> None:
-        """Do the station's I/O for ``duration`` seconds (at least one pass)."""
+        """Do the station's I/O for ``duration`` seconds (at least one pass): heartbeat at 1 Hz,
+        setpoints on a fixed ``setpoint_rate`` schedule, telemetry as it arrives."""
         end = self.clock.now() + duration
+        period = 1.0 / self.options.setpoint_rate
         while True:
             now = self.clock.now()
-            if now - self._last_heartbeat >= 1.0:
+            if now >= self._next_heartbeat:
                 self.link.send(self.link.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, MAV.MAV_STATE_ACTIVE))
-                self._last_heartbeat = now
-            if self._velocity and now - self._last_setpoints >= 1.0 / self.options.setpoint_rate:
+                self._next_heartbeat = max(self._next_heartbeat + 1.0, now)
+            if self._velocity and now >= self._next_setpoints:
                 self._stream_setpoints()
-                self._last_setpoints = now
+                self._next_setpoints = max(self._next_setpoints + period, now - period)
             for given_up in self.tracker.poll(now):
                 self.event(given_up.describe())
-            remaining = end - now
-            wait = max(0.0, min(remaining, 1.0 / self.options.setpoint_rate))
-            self._receive(self.link.recv(self.clock.wall(wait)))  # sleeps in the socket
+            deadline = min(end, self._next_heartbeat, self._next_setpoints if self._velocity else end)
+            self._receive(self.link.recv(self.clock.wall(max(0.0, deadline - now))))  # sleeps in the socket
             self._watch_separation(self.clock.now())
             if self.clock.now() >= end:
                 return
@@ -260,6 +264,25 @@ class GroundStation:
         if not self.wait_until(self.fleet.have_positions, 10.0):
             missing = [s for s, v in self.fleet.vehicles.items() if v.position is None]
             raise MissionError(f"vehicles {_ids(missing)} sent no GLOBAL_POSITION_INT after SET_MESSAGE_INTERVAL")
+        self.read_limits()
+
+    def read_limits(self, timeout: float = 3.0) -> None:
+        """Ask every vehicle for its speed and acceleration limits (PARAM_REQUEST_READ)."""
+        for s in self.systems:
+            for name in PARAMETERS:
+                self.link.send(commands.param_request_read(self.link.mav, s, name), s)
+        have = lambda: all(name in v.params for v in self.fleet.vehicles.values() for name in PARAMETERS)  # noqa: E731
+        self.wait_until(have, timeout)
+        limits = VehicleLimits()
+        for v in self.fleet.vehicles.values():
+            for name, value in v.params.items():
+                if name in PARAMETERS:
+                    limits = limits.with_parameter(name, value)
+        self.limits = limits
+        silent = [s for s, v in self.fleet.vehicles.items() if not all(n in v.params for n in PARAMETERS)]
+        note = f" (ArduPilot defaults for vehicles {_ids(silent)}, which did not answer)" if silent else ""
+        self.event(f"vehicle limits: {limits.speed_xy:g} m/s horizontal, {limits.speed_up:g} up, "
+                   f"{limits.speed_down:g} down, {limits.accel_xy:g} m/s^2{note}")
 
     def take_off(self) -> None:
         """GUIDED, arm (retrying a refusal until ``ready_timeout``), NAV_TAKEOFF, climb."""
@@ -282,7 +305,8 @@ class GroundStation:
                 v = self.fleet.vehicles[s]
                 if s in airborne:
                     continue
-                if (v.relative_altitude or 0.0) >= 0.9 * alt and v.armed:
+                climbing = v.velocity is not None and abs(float(v.velocity[2])) > 0.3
+                if (v.relative_altitude or 0.0) >= alt - 0.5 and v.armed and not climbing:
                     airborne.add(s)
                     self.event(f"vehicle {s} airborne at {v.relative_altitude:.1f} m")
                     continue
@@ -378,6 +402,7 @@ class GroundStation:
                 plan = ctl.plan(x_plan)
                 solve_wall = time.perf_counter() - t_solve
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
+                velocities[0] = self.limits.shape(velocities[0], x_plan, targets)
                 # The check between the planner and the wire: exactly what will be sent.
                 verdict = check_plan(x_plan, velocities, T, config.d_safe, sc.obstacles)
                 planned_min = verdict.least_distance
@@ -387,8 +412,7 @@ class GroundStation:
                                f"flying its safe fallback ({plan.fallback})")
                 if verdict.no_worse:
                     self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(self.systems)}
-                    self._stream_setpoints()
-                    self._last_setpoints = self.clock.now()
+                    self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
                     plan_sent = True
                 else:
                     self.outcome.plans_refused += 1

@@ -1,0 +1,67 @@
+"""End to end over real UDP on loopback: ``formation run`` in its own process starts 9 simulated
+quadrotors, flies the paper's line-to-circle reconfiguration and writes its .tlog. The verdict
+is recomputed from the .tlog by :mod:`gcs.flight_log`, which shares no bookkeeping with the
+ground station: the formation reached, no pair ever closer than D_safe, every vehicle's
+setpoints streamed at >= 10 Hz, every setpoint finite and addressed to a vehicle of the scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.flight_log import flight_metrics, load_flight
+from gcs.scenario import load_scenario
+from mavlink_bridge.tlog import read_tlog
+
+NINE = "table10-line-to-circle-9"
+SPEEDUP = 4.0
+
+
+@pytest.fixture(scope="module")
+def nine_uav_flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run-nine")
+    cmd = [sys.executable, "-m", "gcs.cli", "run", NINE, "--out", str(out), "--speedup", str(SPEEDUP),
+           "--port", "0", "--arm-delay", "3", "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    return out, proc
+
+
+def test_run_exits_zero_and_says_so(nine_uav_flight) -> None:
+    out, proc = nine_uav_flight
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "formation reached" in proc.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["ok"] and report["reached"]
+
+
+def test_the_tlog_shows_the_formation_reached_and_d_safe_kept(nine_uav_flight) -> None:
+    out, _ = nine_uav_flight
+    sc = load_scenario(NINE)
+    flight = load_flight(out / "flight.tlog")
+    m = flight_metrics(flight, scenario=sc, systems=list(range(1, 10)))
+    assert m.least_separation >= sc.controller.d_safe, m
+    assert not m.breaches
+    assert m.time_to_formation is not None and m.final_error_rms < sc.controller.error_tolerance
+
+
+def test_every_vehicle_got_its_setpoints_at_ten_hertz_and_only_sane_ones(nine_uav_flight) -> None:
+    out, _ = nine_uav_flight
+    times: dict[int, list[float]] = {}
+    for t, msg in read_tlog(out / "flight.tlog"):
+        if msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED" or msg.get_srcSystem() != 255:
+            continue
+        assert 1 <= msg.target_system <= 9
+        assert all(math.isfinite(v) for v in (msg.vx, msg.vy, msg.vz))
+        assert math.hypot(msg.vx, msg.vy, msg.vz) <= 15.0 + 1e-6  # Table 11's speed bound
+        times.setdefault(msg.target_system, []).append(t)
+    assert sorted(times) == list(range(1, 10))
+    for sysid, ts in times.items():
+        gaps = np.diff(ts)  # tlog stamps are in the run's (simulated) seconds
+        assert np.median(gaps) <= 0.1 + 1e-3, f"vehicle {sysid}: median setpoint gap {np.median(gaps):.3f} s"
