@@ -40,6 +40,10 @@ class VehicleLimits:
     accel_z: float = 1.0
     braking: float = 0.5
     """Fraction of the acceleration the stopping rule counts on (the rest absorbs the lag)."""
+    gain: float = 0.7
+    """1/s: at most this many m/s per metre from the target. The plan is held for a whole
+    horizon and the copter lags it, so a gain of 1/T (the plan's own, straight at the target in
+    one horizon) rings around the slot; below it the loop settles."""
 
     def with_parameter(self, name: str, value: float) -> "VehicleLimits":
         """These limits with one ArduPilot parameter applied, the lower value kept."""
@@ -54,10 +58,10 @@ class VehicleLimits:
         v = np.array(velocities, dtype=float)
         gap = np.asarray(targets, float) - np.asarray(positions, float)
         d_xy = np.hypot(gap[:, 0], gap[:, 1])
-        cap_xy = np.minimum(self.speed_xy, np.sqrt(2.0 * self.braking * self.accel_xy * d_xy))
+        cap_xy = np.minimum(np.minimum(self.speed_xy, np.sqrt(2.0 * self.braking * self.accel_xy * d_xy)), self.gain * d_xy)
         s_xy = np.hypot(v[:, 0], v[:, 1])
         scale = np.where(s_xy > cap_xy, cap_xy / np.maximum(s_xy, 1e-12), 1.0)
         v[:, :2] *= scale[:, None]
-        stop_z = np.sqrt(2.0 * self.braking * self.accel_z * np.abs(gap[:, 2]))
+        stop_z = np.minimum(np.sqrt(2.0 * self.braking * self.accel_z * np.abs(gap[:, 2])), self.gain * np.abs(gap[:, 2]))
         v[:, 2] = np.clip(v[:, 2], -np.minimum(self.speed_down, stop_z), np.minimum(self.speed_up, stop_z))
         return v
