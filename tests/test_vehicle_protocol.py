@@ -102,12 +102,12 @@ def test_armed_on_the_ground_it_disarms_itself_after_disarm_delay(rig) -> None:
     assert set_mode(probe, sysid, GUIDED) == ACCEPTED
     mark = probe.mark()
     assert probe.command(sysid, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
-    armed = probe.wait_for(lambda r: r.msg.get_srcSystem() == sysid and r.msg.get_type() == "STATUSTEXT"
-                           and r.msg.text == "Arming motors", since=mark)
     off = probe.wait_for(lambda r: r.msg.get_srcSystem() == sysid and r.msg.get_type() == "STATUSTEXT"
                          and r.msg.text == "Disarming motors", timeout=5, since=mark)
     assert off is not None
-    assert off.sim - armed.sim == pytest.approx(10.0, abs=0.15)   # DISARM_DELAY 10 s
+    assert not probe.wait_msg(sysid, "HEARTBEAT", since=probe.mark()).base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+    events = {text: t for t, _, text in fleet.autopilots[sysid - 1].events}   # the vehicle's own clock
+    assert events["Disarming motors"] - events["Arming motors"] == pytest.approx(10.0, abs=0.05)   # DISARM_DELAY
 
 
 def test_command_acks_match_arducopter(rig) -> None:

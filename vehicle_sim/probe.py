@@ -8,6 +8,7 @@ waiting for their COMMAND_ACK.
 
 from __future__ import annotations
 
+import socket
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -28,11 +29,17 @@ class Probe:
 
     def __init__(self, port: int = 0, fleet: Any = None) -> None:
         self.link = Link(f"udpin:127.0.0.1:{port}")
+        try:  # a fleet at a high speed-up sends thousands of datagrams a second: room for bursts
+            self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except OSError:
+            pass
         self.fleet = fleet
         self.log: list[Received] = []
         self.heartbeat_to: set[int] = set()
         """System ids this probe heartbeats (at 1 Hz of wall time, and of simulated time with a fleet)."""
         self._hb_sent = -1e9
+        self.last_heartbeat_sent: dict[int, float] = {}
+        """System id -> clock time (simulated with a fleet) this probe last heartbeated it."""
 
     @property
     def port(self) -> int:
@@ -60,6 +67,7 @@ class Probe:
                 self._hb_sent = now
                 for sysid in self.heartbeat_to:
                     self.send(self.link.mav.heartbeat_encode(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0), sysid)
+                    self.last_heartbeat_sent[sysid] = self._clock()
             left = end - time.monotonic()
             for m in self.link.recv(min(max(left, 0.0), 0.01) if left > 0 else 0.0):
                 sim = self.fleet.sim_time() if self.fleet is not None else None
