@@ -24,12 +24,15 @@ NINE = "table10-line-to-circle-9"
 SPEEDUP = 4.0
 
 
-@pytest.fixture(scope="module")
-def nine_uav_flight(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run-nine")
+@pytest.fixture(scope="module", params=["velocity", "attitude"])
+def nine_uav_flight(request, tmp_path_factory):
+    """One flight per setpoint encoder: velocity (SET_POSITION_TARGET_LOCAL_NED) and attitude
+    (SET_ATTITUDE_TARGET from the station's inner velocity loop)."""
+    out = tmp_path_factory.mktemp(f"run-nine-{request.param}")
     cmd = [sys.executable, "-m", "gcs.cli", "run", NINE, "--out", str(out), "--speedup", str(SPEEDUP),
-           "--port", "0", "--arm-delay", "3", "--quiet"]
+           "--port", "0", "--arm-delay", "3", "--quiet", "--encoder", request.param]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out.joinpath("encoder").write_text(request.param)
     return out, proc
 
 
@@ -53,13 +56,22 @@ def test_the_tlog_shows_the_formation_reached_and_d_safe_kept(nine_uav_flight) -
 
 def test_every_vehicle_got_its_setpoints_at_ten_hertz_and_only_sane_ones(nine_uav_flight) -> None:
     out, _ = nine_uav_flight
+    encoder = (out / "encoder").read_text()
+    kind = "SET_POSITION_TARGET_LOCAL_NED" if encoder == "velocity" else "SET_ATTITUDE_TARGET"
     times: dict[int, list[float]] = {}
     for t, msg in read_tlog(out / "flight.tlog"):
-        if msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED" or msg.get_srcSystem() != 255:
+        if msg.get_srcSystem() != 255 or msg.get_type() not in ("SET_POSITION_TARGET_LOCAL_NED", "SET_ATTITUDE_TARGET"):
             continue
+        assert msg.get_type() == kind, f"{encoder} encoder sent {msg.get_type()}"
         assert 1 <= msg.target_system <= 9
-        assert all(math.isfinite(v) for v in (msg.vx, msg.vy, msg.vz))
-        assert math.hypot(msg.vx, msg.vy, msg.vz) <= 15.0 + 1e-6  # Table 11's speed bound
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            assert all(math.isfinite(v) for v in (msg.vx, msg.vy, msg.vz))
+            assert math.hypot(msg.vx, msg.vy, msg.vz) <= 15.0 + 1e-6  # Table 11's speed bound
+        else:
+            w, x, y, z = msg.q
+            assert math.isclose(w * w + x * x + y * y + z * z, 1.0, abs_tol=1e-5) and 0.0 <= msg.thrust <= 1.0
+            tilt = math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y))))  # body z from vertical
+            assert tilt <= math.radians(30.0) + 1e-4  # ANGLE_MAX
         times.setdefault(msg.target_system, []).append(t)
     assert sorted(times) == list(range(1, 10))
     for sysid, ts in times.items():
