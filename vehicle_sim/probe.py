@@ -141,3 +141,22 @@ class Probe:
         self.send(self.link.mav.command_int_encode(sysid, 1, frame, cmd, 0, 0, *p, x, y, z), sysid)
         ack = self.wait_msg(sysid, "COMMAND_ACK", timeout, since, where=lambda m: m.command == cmd)
         return None if ack is None else ack.result
+
+
+def consecutive_udp_sockets(count: int, host: str = "127.0.0.1") -> list[socket.socket]:
+    """``count`` UDP sockets bound to consecutive free ports of ``host`` (for a fleet run with
+    ``--out-port-step 1``); close them, or use them to listen."""
+    for _ in range(100):
+        first = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        first.bind((host, 0))
+        socks, port = [first], first.getsockname()[1]
+        try:
+            for k in range(1, count):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                sock.bind((host, port + k))
+            return socks
+        except OSError:
+            for sock in socks:
+                sock.close()
+    raise OSError(f"no {count} consecutive free UDP ports on {host}")
