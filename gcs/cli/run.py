@@ -78,12 +78,37 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
                 highlight=False,
             )
 
-    station = GroundStation(link, scenario, systems, clock=clock, options=options, on_event=on_event, on_horizon=on_horizon)
+    live = None
+    last_refresh = [0.0]
+
+    def refresh() -> None:  # at most 4 times a wall-clock second: drawing must not starve the loop
+        if live is not None and time.monotonic() - last_refresh[0] >= 0.25:
+            live.update(fleet_table(station), refresh=True)
+            last_refresh[0] = time.monotonic()
+
+    def on_event_live(t: float, text: str) -> None:
+        on_event(t, text)
+        refresh()
+
+    def on_horizon_live(r) -> None:
+        on_horizon(r)
+        refresh()
+
+    station = GroundStation(link, scenario, systems, clock=clock, options=options,
+                            on_event=on_event_live, on_horizon=on_horizon_live)
     interrupted = False
     try:
         if before is not None:
             before(link)
-        outcome = station.fly()
+        if console.is_terminal and not quiet:  # a live view of the fleet under the scrolling lines
+            from rich.live import Live
+
+            from gcs.station.live_view import fleet_table
+
+            with Live(console=console, auto_refresh=False, transient=False) as live:
+                outcome = station.fly()
+        else:
+            outcome = station.fly()
     except KeyboardInterrupt:
         interrupted = True
         outcome = station.outcome
