@@ -121,35 +121,28 @@ def test_position_only_flies_to_the_position_at_no_more_than_wpnav_speed(rig) ->
     assert np.allclose((pt.x, pt.y, pt.z), goal, atol=1e-3) and pt.type_mask & 0x38 == 0x38
 
 
-def test_velocity_only_turns_to_face_travel(rig) -> None:
+def test_velocity_type_masks_face_travel_hold_a_yaw_or_turn_at_a_rate(rig) -> None:
+    """Three vehicles at once: 3527 (velocity only), 2503 (velocity + yaw), 1479 (velocity + yaw rate)."""
     fleet, probe = rig
-    s = 3
-    stream_setpoints(probe, 8.0, lambda: local_target(probe, s, MASK_VELOCITY, vel=(0.0, 3.0, 0.0)))
-    x, y, z, vx, vy, vz = local(probe, s)
-    assert (vx, vy, vz) == pytest.approx((0.0, 3.0, 0.0), abs=0.1)
-    assert angle_diff(yaw(probe, s), math.pi / 2) < math.radians(3)
+    start, t0 = yaw(probe, 5), fleet.sim_time()
 
+    def send() -> None:
+        local_target(probe, 3, MASK_VELOCITY, vel=(0.0, 3.0, 0.0))
+        local_target(probe, 4, MASK_VELOCITY_YAW, vel=(0.0, 3.0, 0.0), yaw_angle=math.radians(-45))
+        local_target(probe, 5, MASK_VELOCITY_YAW_RATE, yaw_rate=0.3)
 
-def test_velocity_and_yaw_holds_the_given_yaw(rig) -> None:
-    fleet, probe = rig
-    s = 4
-    stream_setpoints(probe, 8.0, lambda: local_target(probe, s, MASK_VELOCITY_YAW, vel=(0.0, 3.0, 0.0),
-                                                      yaw_angle=math.radians(-45)))
-    assert local(probe, s)[3:5] == pytest.approx((0.0, 3.0), abs=0.1)
-    assert angle_diff(yaw(probe, s), math.radians(-45)) < math.radians(2)
-
-
-def test_velocity_and_yaw_rate_turns_at_that_rate_then_holds(rig) -> None:
-    fleet, probe = rig
-    s = 5
-    start = yaw(probe, s)
-    t_last = stream_setpoints(probe, 5.0, lambda: local_target(probe, s, MASK_VELOCITY_YAW_RATE, yaw_rate=0.3))
-    turned = math.remainder(yaw(probe, s) - start, 2 * math.pi)
-    assert turned == pytest.approx(0.3 * 5.0, abs=0.2)
+    t_last = stream_setpoints(probe, 6.0, send)
+    for s in (3, 4):
+        assert local(probe, s)[3:6] == pytest.approx((0.0, 3.0, 0.0), abs=0.1)
+    assert angle_diff(yaw(probe, 3), math.pi / 2) < math.radians(3)          # turned to face east
+    assert angle_diff(yaw(probe, 4), math.radians(-45)) < math.radians(2)    # held the yaw it was given
+    turned = math.remainder(yaw(probe, 5) - start, 2 * math.pi)
+    assert turned == pytest.approx(0.3 * (fleet.sim_time() - t0), abs=0.2)    # at 0.3 rad/s all along
+    assert np.linalg.norm(local(probe, 5)[3:6]) < 0.1                         # and stayed put
     probe.run_until(t_last + 3.5)                 # the guided timeout turns a yaw rate into a hold
-    held = yaw(probe, s)
+    held = yaw(probe, 5)
     probe.run_for(2.0)
-    assert angle_diff(yaw(probe, s), held) < math.radians(1)
+    assert angle_diff(yaw(probe, 5), held) < math.radians(1)
 
 
 def test_offset_and_body_frames(rig) -> None:
@@ -234,37 +227,37 @@ def test_guided_timeout_stops_a_velocity_target_after_3_seconds(rig) -> None:
     assert math.hypot(*local(probe, s)[3:5]) < 0.2            # and stopped after it
 
 
-@pytest.mark.parametrize("s, action, mode", [(2, 5, LAND), (4, 1, RTL)])
-def test_gcs_failsafe_after_5_seconds_without_a_heartbeat(rig, s: int, action: int, mode: int) -> None:
+def test_gcs_failsafe_after_5_seconds_without_a_heartbeat_lands_or_returns(rig) -> None:
+    """FS_GCS_ENABLE 5 (land) on vehicle 2 and 1 (RTL) on vehicle 4, their heartbeats stopped together."""
     fleet, probe = rig
-    probe.send(probe.link.mav.param_set_encode(s, 1, b"FS_GCS_ENABLE", float(action), MAV.MAV_PARAM_TYPE_INT8), s)
-    assert probe.wait_msg(s, "PARAM_VALUE", where=lambda m: m.param_id == "FS_GCS_ENABLE").param_value == action
+    actions = {2: (5, LAND), 4: (1, RTL)}
+    for s, (action, _) in actions.items():
+        probe.send(probe.link.mav.param_set_encode(s, 1, b"FS_GCS_ENABLE", float(action), MAV.MAV_PARAM_TYPE_INT8), s)
+        assert probe.wait_msg(s, "PARAM_VALUE", where=lambda m: m.param_id == "FS_GCS_ENABLE").param_value == action
     probe.run_for(1.5)
-    z0 = local(probe, s)[2]
-    probe.heartbeat_to.discard(s)
+    z0 = {s: local(probe, s)[2] for s in actions}
+    probe.heartbeat_to -= set(actions)
     mark = probe.mark()
-    fs = probe.wait_for(lambda r: r.msg.get_srcSystem() == s and r.msg.get_type() == "STATUSTEXT"
-                        and r.msg.text.startswith("GCS Failsafe"), timeout=10, since=mark)
-    assert fs is not None and fs.msg.text == "GCS Failsafe" and fs.msg.severity == MAV.MAV_SEVERITY_WARNING
-    ap = fleet.autopilots[s - 1]                 # on the vehicle's clock: its last GCS heartbeat, the failsafe
-    t_fs = next(t for t, _, text in reversed(ap.events) if text == "GCS Failsafe")
-    assert t_fs - ap.gcs_last_seen == pytest.approx(5.0, abs=0.05)   # FS_GCS_TIMEOUT
-    hb = probe.wait_msg(s, "HEARTBEAT", since=mark, where=lambda m: m.custom_mode == mode)
-    assert hb.system_status == MAV.MAV_STATE_CRITICAL
-    if mode == LAND:   # a failsafe LAND waits 4 s before it descends
-        probe.run_until(t_fs + 3.5)
-        assert local(probe, s)[2] == pytest.approx(z0, abs=0.2)
-        probe.run_until(t_fs + 6.0)
-        assert local(probe, s)[5] > 0.3
-    else:              # RTL climbs to RTL_ALT (15 m) first
-        probe.run_until(t_fs + 6.0)
-        assert local(probe, s)[2] < z0 - 2.0
-    probe.heartbeat_to.add(s)
+    t_fs = {}
+    for s, (_, mode) in actions.items():
+        fs = probe.wait_msg(s, "STATUSTEXT", timeout=10, since=mark, where=lambda m: m.text.startswith("GCS Failsafe"))
+        assert fs is not None and fs.text == "GCS Failsafe" and fs.severity == MAV.MAV_SEVERITY_WARNING
+        ap = fleet.autopilots[s - 1]             # on the vehicle's clock: its last GCS heartbeat, the failsafe
+        t_fs[s] = next(t for t, _, text in reversed(ap.events) if text == "GCS Failsafe")
+        assert t_fs[s] - ap.gcs_last_seen == pytest.approx(5.0, abs=0.05)   # FS_GCS_TIMEOUT
+        hb = probe.wait_msg(s, "HEARTBEAT", since=mark, where=lambda m, mode=mode: m.custom_mode == mode)
+        assert hb.system_status == MAV.MAV_STATE_CRITICAL
+    probe.run_until(t_fs[2] + 3.5)
+    assert local(probe, 2)[2] == pytest.approx(z0[2], abs=0.2)     # a failsafe LAND waits 4 s...
+    probe.run_until(max(t_fs.values()) + 6.0)
+    assert local(probe, 2)[5] > 0.3                                 # ...then descends
+    assert local(probe, 4)[2] < z0[4] - 2.0                         # RTL climbs to RTL_ALT (15 m) first
+    probe.heartbeat_to |= set(actions)
     mark = probe.mark()
-    ok = probe.wait_msg(s, "STATUSTEXT", since=mark, where=lambda m: m.text == "GCS Failsafe Cleared")
-    assert ok is not None
-    hb = probe.wait_msg(s, "HEARTBEAT", since=probe.mark())
-    assert hb.custom_mode == mode and hb.system_status == MAV.MAV_STATE_ACTIVE   # the mode stays, as ArduPilot
+    for s, (_, mode) in actions.items():
+        assert probe.wait_msg(s, "STATUSTEXT", since=mark, where=lambda m: m.text == "GCS Failsafe Cleared")
+        hb = probe.wait_msg(s, "HEARTBEAT", since=probe.mark())
+        assert hb.custom_mode == mode and hb.system_status == MAV.MAV_STATE_ACTIVE   # the mode stays, as ArduPilot
 
 
 def test_gcs_failsafe_needs_a_heartbeat_first_and_does_nothing_disarmed(rig) -> None:

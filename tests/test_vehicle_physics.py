@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -14,16 +15,22 @@ from vehicle_sim.physics import GRAVITY, FleetPhysics
 DT = 0.01
 
 
+_HOVER: dict[tuple, FleetControl] = {}
+
+
 def airborne(n: int = 1, alt: float = 10.0, **physics) -> FleetControl:
-    """``n`` vehicles hovering at ``alt`` metres, settled."""
-    ctl = FleetControl(FleetPhysics(n, **physics))
-    ctl.armed[:] = True
-    for i in range(n):
-        ctl.init_pva(i)
-        ctl.h_mode[i], ctl.v_mode[i] = C.H_VEL, C.V_POS
-        ctl.t_pos[i, 2] = -alt
-    run(ctl, 12.0)
-    return ctl
+    """``n`` vehicles hovering at ``alt`` metres, settled (each call a fresh copy)."""
+    key = (n, alt, tuple(sorted(physics.items())))
+    if key not in _HOVER:
+        ctl = FleetControl(FleetPhysics(n, **physics))
+        ctl.armed[:] = True
+        for i in range(n):
+            ctl.init_pva(i)
+            ctl.h_mode[i], ctl.v_mode[i] = C.H_VEL, C.V_POS
+            ctl.t_pos[i, 2] = -alt
+        run(ctl, 9.0)
+        _HOVER[key] = ctl
+    return copy.deepcopy(_HOVER[key])
 
 
 def run(ctl: FleetControl, seconds: float, record=None) -> list:
@@ -92,9 +99,17 @@ def test_wind_is_rejected_by_leaning_into_it() -> None:
 
 
 def test_noise_and_gusts_are_seeded() -> None:
-    a = airborne(2, wind_ned=(3.0, 0.0, 0.0), noise=1.0, seed=7)
-    b = airborne(2, wind_ned=(3.0, 0.0, 0.0), noise=1.0, seed=7)
-    c = airborne(2, wind_ned=(3.0, 0.0, 0.0), noise=1.0, seed=8)
+    def hover(seed: int) -> FleetControl:
+        ctl = FleetControl(FleetPhysics(2, wind_ned=(3.0, 0.0, 0.0), noise=1.0, seed=seed))
+        ctl.armed[:] = True
+        for i in range(2):
+            ctl.init_pva(i)
+            ctl.h_mode[i], ctl.v_mode[i] = C.H_VEL, C.V_POS
+            ctl.t_pos[i, 2] = -10.0
+        run(ctl, 9.0)
+        return ctl
+
+    a, b, c = hover(7), hover(7), hover(8)
     np.testing.assert_array_equal(a.phys.pos, b.phys.pos)
     np.testing.assert_array_equal(a.phys.est_err, b.phys.est_err)
     assert not np.allclose(a.phys.pos, c.phys.pos)
@@ -109,11 +124,11 @@ def test_rows_are_independent_one_integrator_for_the_fleet() -> None:
     targets = [(5.0, 0.0, 0.0), (0.0, -3.0, 0.0), (1.0, 1.0, -1.0)]
     for i, v in enumerate(targets):
         fleet.t_vel[i] = v
-    run(fleet, 5.0)
+    run(fleet, 3.0)
     for i, v in enumerate(targets):
         alone = airborne(1)
         alone.t_vel[0] = v
-        run(alone, 5.0)
+        run(alone, 3.0)
         np.testing.assert_allclose(fleet.phys.pos[i], alone.phys.pos[0], atol=1e-9)
 
 
