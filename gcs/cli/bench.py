@@ -10,7 +10,7 @@ import typer
 
 from .common import make_output_folder, stdout_console
 
-bench_app = typer.Typer(help="Benchmarks: CEC 2017 campaigns, evaluator speed, assignment, RHC.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks: CEC 2017 campaigns, evaluator speed, assignment, RHC, the ground-station link.", no_args_is_help=True)
 
 DEFAULT_FUNCTIONS = "1,10,20,30"
 """One function of each CEC 2017 type (unimodal, multimodal, hybrid, composition)."""
@@ -278,6 +278,41 @@ def rhc_command(
         load_seconds=load_seconds,
         console=stdout_console(),
     )
+
+
+@bench_app.command("link")
+def link_command(
+    counts: Optional[str] = typer.Option(
+        None, show_default="9,25,50,100 (--quick: 9,25)", help="Fleet sizes, comma-separated (1..100)."
+    ),
+    duration: Optional[float] = typer.Option(
+        None, show_default="20 (--quick: 10)", help="Seconds of closed loop per run (after discovery and take-off)."
+    ),
+    load: int = typer.Option(1, "--load", min=0, help="Busy-looping processes in the loaded runs; 0: idle runs only."),
+    quick: bool = typer.Option(False, "--quick", help="9 and 25 vehicles, 10 s each (about a minute and a half)."),
+    out: Path = typer.Option(Path("results/bench-link"), help="Output folder (summary.csv, summary.md, one folder per run)."),
+    speedup: float = typer.Option(1.0, help="Simulated seconds per wall second; 1 (real time) is the benchmark."),
+    arm_delay: float = typer.Option(1.0, help="Seconds after boot before the simulated vehicles can arm."),
+) -> None:
+    """How many vehicles one ground-station process drives in real time at 10 Hz, idle and under load.
+
+    For each N: N simulated copters (their own process, on this machine), the real ground
+    station against them on 127.0.0.1 (discover, take off, --duration s of closed loop with
+    the scenario's RHC settings), then the same with --load busy processes. From the station's
+    tlog: setpoint rate per vehicle, lateness against the 10 Hz schedule, telemetry-to-setpoint
+    latency; plan time per horizon, CPU; loaded / idle as ratios. The default sweep takes about
+    5 minutes.
+    """
+    from gcs.bench.link_bench import DEFAULT_COUNTS, DEFAULT_DURATION, QUICK_COUNTS, QUICK_DURATION, parse_counts, run_link_benchmark
+
+    sizes = (QUICK_COUNTS if quick else DEFAULT_COUNTS) if counts is None else parse_counts(counts)
+    make_output_folder(out)
+    cases = run_link_benchmark(
+        sizes, duration=(QUICK_DURATION if quick else DEFAULT_DURATION) if duration is None else duration,
+        load=load, speedup=speedup, arm_delay=arm_delay, out=out, console=stdout_console(),
+    )
+    if any(c.failure for c in cases):
+        raise typer.Exit(1)
 
 
 def _positive(value: int, option: str) -> int:
