@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from mavlink_bridge.dialect import (GUIDED, LAND, MASK_POSITION, MASK_VELOCITY, MASK_VELOCITY_YAW,
+from mavlink_bridge.dialect import (BRAKE, GUIDED, LAND, LOITER, MASK_POSITION, MASK_VELOCITY, MASK_VELOCITY_YAW,
                                     MASK_VELOCITY_YAW_RATE, MAV, RTL)
 from mavlink_bridge.frames import ned_offset_geodetic
 from vehicle_sim.fleet import SimulatedFleet
@@ -275,3 +275,47 @@ def test_gcs_failsafe_needs_a_heartbeat_first_and_does_nothing_disarmed(rig) -> 
     assert "GCS Failsafe" in disarmed                                # announced...
     assert probe.last(DISARMED, "HEARTBEAT").custom_mode == GUIDED   # ...but nothing done
     assert probe.last(DISARMED, "HEARTBEAT").system_status == MAV.MAV_STATE_CRITICAL
+
+
+def test_rtl_land_loiter_and_brake_fly_as_copter(rig) -> None:
+    """Four vehicles at once: RTL goes home and lands, LAND slows below LAND_ALT_LOW, LOITER with the
+    throttle stick at its minimum (no RC, as SITL's default input) descends and lands, BRAKE stops and holds."""
+    fleet, probe = rig
+    rtl, land, loiter, brake = 7, 6, 8, 5
+    for s, name, value in ((rtl, b"RTL_ALT", 1200), (rtl, b"RTL_LOIT_TIME", 1000), (rtl, b"LAND_ALT_LOW", 200),
+                           (land, b"LAND_ALT_LOW", 300)):
+        probe.send(probe.link.mav.param_set_encode(s, 1, name, float(value), MAV.MAV_PARAM_TYPE_INT32), s)
+    away = np.array([20.0, 10.0, -12.0])
+    local_target(probe, rtl, MASK_POSITION, pos=away)            # (already there if the global test ran)
+    end = fleet.sim_time() + 15.0
+    while np.linalg.norm(local(probe, rtl)[:3] - away) > 0.3 and fleet.sim_time() < end:
+        probe.run_for(0.5)
+    t_go = stream_setpoints(probe, 3.0, lambda: local_target(probe, brake, MASK_VELOCITY, vel=(5.0, 0.0, 0.0)))
+    assert local(probe, brake)[3] == pytest.approx(5.0, abs=0.2)
+    start = local(probe, rtl)[:3]
+    assert np.linalg.norm(start - away) < 0.3
+    mark = probe.mark()
+    assert probe.command(brake, MAV.MAV_CMD_DO_SET_MODE, CUSTOM, BRAKE) == MAV.MAV_RESULT_ACCEPTED
+    assert probe.command(rtl, MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH) == MAV.MAV_RESULT_ACCEPTED
+    assert probe.command(land, MAV.MAV_CMD_NAV_LAND) == MAV.MAV_RESULT_ACCEPTED
+    assert probe.command(loiter, MAV.MAV_CMD_DO_SET_MODE, CUSTOM, LOITER) == MAV.MAV_RESULT_ACCEPTED
+    probe.run_until(t_go + 6.0)
+    vz_loiter = max(r.msg.vz for r in probe.messages(loiter, "LOCAL_POSITION_NED", mark))
+    assert vz_loiter == pytest.approx(2.5, abs=0.15)             # PILOT_SPEED_UP, as PILOT_SPEED_DN is 0
+    probe.run_for(18.0)
+    lands = [r.msg for r in probe.messages(land, "LOCAL_POSITION_NED", mark)]
+    high = [m.vz for m in lands if m.z < -6.0 and m.vz > 0.2]
+    low = [m.vz for m in lands if -2.0 < m.z < -0.5]
+    assert max(high) == pytest.approx(1.5, abs=0.1)              # WPNAV_SPEED_DN above LAND_ALT_LOW
+    assert np.mean(low) == pytest.approx(0.5, abs=0.05)          # LAND_SPEED below it
+    for s in (land, rtl):
+        assert "Disarming motors" in [r.msg.text for r in probe.messages(s, "STATUSTEXT", mark)]
+        hb = probe.last(s, "HEARTBEAT")
+        assert not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == MAV.MAV_STATE_STANDBY
+    assert probe.last(rtl, "HEARTBEAT").custom_mode == RTL
+    assert np.linalg.norm(local(probe, rtl)[:3]) < 0.5            # back on the ground at home
+    route = [r.msg for r in probe.messages(rtl, "LOCAL_POSITION_NED", mark)]
+    assert min(m.z for m in route) == pytest.approx(start[2], abs=0.3)   # RTL_ALT 12 m: no climb from 12 m
+    assert probe.last(loiter, "HEARTBEAT").system_status == MAV.MAV_STATE_STANDBY   # landed in LOITER
+    assert probe.last(brake, "HEARTBEAT").custom_mode == BRAKE
+    assert np.linalg.norm(local(probe, brake)[3:6]) < 0.05                          # braked, and holds

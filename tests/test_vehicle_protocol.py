@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from mavlink_bridge.dialect import BRAKE, GUIDED, LAND, LOITER, MAV, RTL, STABILIZE
+from mavlink_bridge.dialect import BRAKE, GUIDED, LOITER, MAV, STABILIZE
 from vehicle_sim.fleet import SimulatedFleet
 from vehicle_sim.homes import homes_on_line
 from vehicle_sim.probe import Probe

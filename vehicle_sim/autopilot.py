@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mavlink_bridge.dialect import BRAKE, GUIDED, LAND, LOITER, MAV, RTL, STABILIZE, mode_name
-from mavlink_bridge.frames import ned_offset_geodetic
+from mavlink_bridge.frames import geodetic_offset_ned, ned_offset_geodetic
 
 from . import control as C
 from .control import FleetControl
@@ -40,7 +40,7 @@ from .homes import Home
 from .identity import FIRMWARE, FRAME
 from .params import (FS_GCS_BRAKE_OR_LAND, FS_GCS_DISABLED, FS_GCS_LAND, FS_OPTION_CONTINUE_IF_LANDING,
                      FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL, GUID_OPTION_THRUST_AS_THRUST, ParamStore)
-from .physics import FleetPhysics, wrap_pi
+from .physics import FleetPhysics
 from .setpoints import (ACCEL, ANGLE, POS, POSVELACCEL, STOP, VELACCEL, GuidedRequest, decode_attitude_target,
                         decode_global_int, decode_local_ned, quaternion_to_euler)
 from .telemetry import Telemetry
@@ -328,7 +328,8 @@ class Autopilot:
         elif mode == LAND:
             self._hold(self._loiter_limits)
         elif mode == BRAKE:
-            self._hold(lambda: self._set_limits(self.p("WPNAV_SPEED") / 100, BRAKE_DECEL, 2.5, 2.5, BRAKE_DECEL))
+            self._hold(lambda: self._set_limits(self.p("WPNAV_SPEED") / 100, BRAKE_DECEL, self.p("WPNAV_SPEED_UP") / 100,
+                                                self.p("WPNAV_SPEED_DN") / 100, self.p("WPNAV_ACCEL_Z") / 100))
         elif mode == RTL:
             self._rtl_start()
         elif mode == STABILIZE:
@@ -554,10 +555,12 @@ class Autopilot:
         if self.flying:
             if self.mode == GUIDED:
                 self._guided_timeout_check()
-                if self.g_sub == "takeoff" and not self.g_takeoff_complete:
-                    c, i = self.ctl, self.i
-                    if abs(c.d_pos[i, 2] - self.g_takeoff_alt) < 0.02 and abs(c.d_vel[i, 2]) < 0.05:
-                        self.g_takeoff_complete = True
+                self._takeoff_check()
+            elif self.mode == LOITER:
+                if self._takeoff_check():  # the pilot's throttle (at its minimum) takes over: down
+                    self.g_sub = VELACCEL
+                    self.ctl.v_mode[self.i] = C.V_VEL
+                    self.ctl.t_vel[self.i, 2] = self._pilot_speed_down()
             elif self.mode == LAND:
                 self.ctl.t_vel[self.i, 2] = 0.0 if now < self.land_pause_until else self._land_descent_rate()
             elif self.mode == RTL:
@@ -569,6 +572,16 @@ class Autopilot:
         for _ in range(2):
             if self._param_queue:
                 self._send_param(self._param_queue.pop(0))
+
+    def _takeoff_check(self) -> bool:
+        """True once, when a user takeoff reaches its altitude (auto_takeoff complete)."""
+        if self.g_sub != "takeoff" or self.g_takeoff_complete:
+            return False
+        c, i = self.ctl, self.i
+        if abs(c.d_pos[i, 2] - self.g_takeoff_alt) < 0.02 and abs(c.d_vel[i, 2]) < 0.05:
+            self.g_takeoff_complete = True
+            return True
+        return False
 
     def _prearm_display(self) -> None:
         if self.now < self._next_prearm:
@@ -847,7 +860,6 @@ class Autopilot:
             return MAV.MAV_RESULT_DENIED
         if self.mode != GUIDED and not self.set_mode(GUIDED):
             return MAV.MAV_RESULT_FAILED
-        from mavlink_bridge.frames import geodetic_offset_ned
         self.guided_request(GuidedRequest(POS, pos=geodetic_offset_ned(lat, lon, alt, *self.origin)))
         return MAV.MAV_RESULT_ACCEPTED
 

@@ -207,9 +207,10 @@ class Telemetry:
             d = target[1][:2] - ap.position[:2]
             wp_dist = int(min(math.hypot(d[0], d[1]), 65535))
             target_bearing = int(round(math.degrees(math.atan2(d[1], d[0])))) % 360
+        alt_error = float(ap.position[2] - c.d_pos[i, 2]) if c.kind[i] != 0 else 0.0   # desired minus actual, up
         return M.MAVLink_nav_controller_output_message(
             math.degrees(c.att_tgt[i, 0]), math.degrees(c.att_tgt[i, 1]), bearing, target_bearing, wp_dist,
-            float(c.d_pos[i, 2] - ap.position[2]) * -1.0 if c.kind[i] else 0.0, 0.0, 0.0)
+            alt_error, 0.0, 0.0)
 
     def position_target_local_ned(self):
         target = self.ap.position_target()
