@@ -28,7 +28,7 @@ from mavlink_bridge.link import Link
 from .autopilot import Autopilot
 from .clock import SimClock
 from .control import FleetControl
-from .homes import Home
+from .homes import Home, as_home
 from .params import GCS_FAILSAFE_ACTIONS
 from .physics import FleetPhysics
 
@@ -51,13 +51,18 @@ class VehicleInfo:
 
 
 class SimulatedFleet:
-    """``len(homes)`` simulated quadrotors (system ids ``sysid_base``...), run by :meth:`start`."""
+    """``len(homes)`` simulated quadrotors (system ids ``sysid_base``...), run by :meth:`start`.
+
+    ``homes``: each vehicle's boot point and EKF origin, as :class:`~vehicle_sim.homes.Home`, homes-file
+    mappings or ``(lat, lon, alt[, heading])``. Vehicle ``k`` sends to ``out`` port + ``k * out_port_step``.
+    ``params`` overrides ArduPilot parameters of every vehicle (e.g. ``{"DISARM_DELAY": 0}``).
+    """
 
     def __init__(self, homes: Sequence[Home], *, sysid_base: int = 1, out: tuple[str, int] = ("127.0.0.1", 14550),
                  out_port_step: int = 0, speedup: float = 1.0, arm_delay: float = DEFAULT_ARM_DELAY, seed: int = 0,
                  wind: Sequence[float] = (0.0, 0.0, 0.0), noise: float = 0.0, gcs_failsafe: str = "continue",
                  physics_rate: float = 100.0, params: dict[str, float] | None = None) -> None:
-        homes = list(homes)
+        homes = [as_home(h) for h in homes]
         n = len(homes)
         if not 1 <= n <= 250:
             raise ValueError(f"a fleet has 1 to 250 vehicles, got {n}")

@@ -30,6 +30,16 @@ class Home:
             raise ValueError(f"home longitude must be in [-180, 180] degrees, got {self.longitude}")
 
 
+def as_home(value: "Home | dict | tuple | list") -> Home:
+    """A :class:`Home` from a Home, a ``{"latitude", "longitude", "altitude", "heading"?}`` mapping
+    (the homes file's entries) or a ``(lat, lon, alt[, heading])`` sequence."""
+    if isinstance(value, Home):
+        return value
+    if isinstance(value, dict):
+        return Home(value["latitude"], value["longitude"], value["altitude"], value.get("heading", 0.0))
+    return Home(*value)
+
+
 def homes_on_line(count: int, origin: tuple[float, float, float] = SITL_HOME, spacing: float = 5.0,
                   heading: float = 0.0) -> list[Home]:
     """``count`` homes on a line going east from ``origin`` (lat, lon, alt), ``spacing`` metres apart."""
