@@ -566,6 +566,8 @@ class Autopilot:
             elif self.mode == RTL:
                 self._rtl_run()
         self._land_detector(dt)
+        if self.armed and self.land_complete and self.mode == LAND and self.spool_until is None:
+            self.disarm(gcs=False)  # ModeLand::run: landed at ground idle disarms
         self._auto_disarm()
         self._gcs_failsafe_check()
         self._battery(dt)
