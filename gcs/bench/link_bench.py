@@ -18,7 +18,12 @@ loop's first setpoint to its last:
   one to the same vehicle it went out (0 when on time); p95 and max over all of them, and
   again *between plans*, leaving out the one gap per horizon that ends with the new plan's
   setpoint (the station does no I/O while it plans, so that gap is about 0.1 s + the plan time:
-  this separates what the planner costs from what the link and the I/O loop sustain).
+  this separates what the planner costs from what the link and the I/O loop sustain). The
+  horizon (1 s) is ten setpoint periods, so the two schedules stay locked for a whole run:
+  each plan gap is late by (time since the last setpoint when planning began) + plan time
+  − 0.1 s, the same phase every horizon, set by when the first plan finished. A plan time
+  under 50 ms keeps the schedule whatever the phase; above it the verdict of one run depends
+  on the phase it drew.
 * **telemetry-to-setpoint latency**: for every GLOBAL_POSITION_INT received from a vehicle, the
   time until the next setpoint sent to that vehicle; median and p95. Both streams run at 10 Hz
   from one clock each, so this is mostly their phase (0-100 ms) plus any hole in the stream.
@@ -506,7 +511,7 @@ def _ms(x: float) -> str:
 
 
 def _ratio(a: float, b: float) -> str:
-    return f"{a / b:.2f}x" if math.isfinite(a) and math.isfinite(b) and b > 0 else "—"
+    return f"{a / b:.3g}x" if math.isfinite(a) and math.isfinite(b) and b > 0 else "—"
 
 
 COLUMNS = ("N", "load", "setpoint Hz min / med", "late ms p95 / max", "between plans ms p95 / max",
@@ -529,22 +534,34 @@ def _cells(c: LinkCase) -> list[str]:
             _pair(m.between_p95, m.between_max, _ms), _pair(m.latency_median, m.latency_p95, _ms),
             _pair(m.plan_latency_median, m.plan_latency_p95, _ms), plan,
             f"{m.telemetry_rate_median:.1f} / {100 * m.telemetry_loss:.1f}%",
-            _pair(c.station_cpu, c.vehicles_cpu, pct),
-            ("yes" if c.real_time else "no") + (f" ({c.failure})" if c.failure else "")]
+            _pair(c.station_cpu, c.vehicles_cpu, pct), _verdict(c)]
+
+
+def _verdict(c: LinkCase) -> str:
+    """yes, or no with the reason: a failure, a vehicle under the rate, or late setpoints (only
+    in the gaps the plans leave, or also between plans)."""
+    m = c.metrics
+    if c.failure or m is None:
+        return f"no ({c.failure})"
+    if c.real_time:
+        return "yes"
+    if m.rate_min < RATE_OK:
+        return f"no: {m.rate_min:.2f} Hz"
+    return "no: plan gaps" if c.stream_keeps_up else "no: late"
 
 
 def _ratio_cells(idle: LinkCase, loaded: LinkCase) -> list[str]:
     a, b = loaded.metrics, idle.metrics
     if a is None or b is None:
-        return [str(idle.n), "loaded/idle"] + ["—"] * (len(COLUMNS) - 2)
-    r = lambda x, y: f"{_ratio(x[0], y[0])} / {_ratio(x[1], y[1])}"  # noqa: E731
-    return [str(idle.n), "loaded/idle", r((a.rate_min, a.rate_median), (b.rate_min, b.rate_median)),
+        return [str(idle.n), "ratio"] + ["—"] * (len(COLUMNS) - 2)
+    r = lambda x, y: f"{_ratio(x[0], y[0])}/{_ratio(x[1], y[1])}"  # noqa: E731
+    return [str(idle.n), "ratio", r((a.rate_min, a.rate_median), (b.rate_min, b.rate_median)),
             r((a.late_p95, a.late_max), (b.late_p95, b.late_max)),
             r((a.between_p95, a.between_max), (b.between_p95, b.between_max)),
             r((a.latency_median, a.latency_p95), (b.latency_median, b.latency_p95)),
             r((a.plan_latency_median, a.plan_latency_p95), (b.plan_latency_median, b.plan_latency_p95)),
             r((loaded.plan_median, loaded.plan_max), (idle.plan_median, idle.plan_max)),
-            f"{_ratio(a.telemetry_rate_median, b.telemetry_rate_median)} / —",
+            f"{_ratio(a.telemetry_rate_median, b.telemetry_rate_median)}/—",
             r((loaded.station_cpu, loaded.vehicles_cpu), (idle.station_cpu, idle.vehicles_cpu)), ""]
 
 
@@ -568,10 +585,10 @@ def _caption(cases: Sequence[LinkCase], speedup: float) -> str:
     return (f"one ground-station process against N simulated copters (their own process, on the same "
             f"{os.cpu_count()}-core machine), {clock}; {span} of closed loop per run; 10 Hz setpoint schedule "
             f"+ each new plan at once; late = gap after the previous setpoint to that vehicle beyond 100 ms; "
-            f"between plans = without the gap that ends with each horizon's plan; latency = fix received -> "
+            f"between plans = without the gap that ends with each horizon's plan; fix->next setpoint = fix received -> "
             f"next setpoint to that vehicle; fix->plan = age of the fix a plan used when its setpoint went out; "
             f"real time: every vehicle >= {RATE_OK:g} Hz and late p95 < "
-            f"{1e3 * LATE_OK:.0f} ms; loaded/idle rows are ratios")
+            f"{1e3 * LATE_OK:.0f} ms; 'ratio' rows: loaded / idle")
 
 
 def link_table(cases: Sequence[LinkCase], speedup: float = 1.0) -> Table:
