@@ -35,6 +35,8 @@ from .tlog import TlogWriter
 
 Address = tuple[str, int]
 KINDS = ("udpin", "udpout", "tcp")
+RECEIVE_BUFFER = 4 * 1024 * 1024
+"""Bytes of socket receive buffer asked for (the OS may cap it: net.core.rmem_max)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ class Link:
                 self.sock.bind((self.url.host if self.url.host.startswith("127.") else "", 0))
                 self.remote = (self.url.host, self.url.port)
             self.sock.setblocking(False)
+            # A whole fleet's streams arrive here: the default buffer (~200 kB) holds only a few
+            # hundred datagrams, which a planning pause of the ground station can overflow.
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
         self._extra: set[Address] = set()
         self._forward: tuple[socket.socket, Address] | None = None
         if forward:
