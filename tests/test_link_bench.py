@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -51,6 +52,10 @@ def _open_fds() -> int:
     return len(os.listdir("/proc/self/fd"))
 
 
+def _vehicle_processes() -> list[int]:
+    return [pid for pid in _children() if b"vehicle_sim" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+
+
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
     """(normal, slow, open file descriptors before, after, children left)."""
@@ -66,7 +71,19 @@ def flights(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(RecedingHorizonController, "plan", slow_plan)
         slow = run_link_case(N, folder / "slow", load=1, duration=DURATION, speedup=SPEEDUP, arm_delay=0.5)
-    return normal, slow, fds, _open_fds(), _children()
+    calls = []
+
+    def plan_then_kill_the_vehicles(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            for pid in _vehicle_processes():
+                os.kill(pid, signal.SIGKILL)
+        return original(self, *args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(RecedingHorizonController, "plan", plan_then_kill_the_vehicles)
+        killed = run_link_case(N, folder / "killed", duration=3 * DURATION, speedup=SPEEDUP, arm_delay=0.5)
+    return normal, slow, fds, _open_fds(), _children(), killed
 
 
 def _setpoints_in_tlog(path: Path, start: float, end: float) -> dict[int, list[float]]:
@@ -133,10 +150,19 @@ def test_the_verdict_rule() -> None:
     assert not real_time(11.0, 0.05)
 
 
+def test_a_fleet_lost_mid_loop_is_a_failure_measured_up_to_it(flights) -> None:
+    killed = flights[5]
+    assert killed.failure is not None and "lost" in killed.failure
+    assert not killed.real_time and killed.metrics is not None
+    assert 2 <= killed.horizons < 3 * DURATION
+    assert link_bench._verdict(killed).startswith("no (vehicles 1, ..., 3 lost")
+    assert sorted(killed.metrics.setpoints) == [1, 2, 3]
+
+
 def test_every_process_and_socket_is_gone(flights) -> None:
-    normal, slow, fds_before, fds_after, children = flights
+    normal, slow, fds_before, fds_after, children, killed = flights
     assert children == []
-    for case in (normal, slow):
+    for case in (normal, slow, killed):
         assert case.vehicles_pid is not None and not Path(f"/proc/{case.vehicles_pid}").exists()
     assert fds_after == fds_before
 

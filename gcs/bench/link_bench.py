@@ -402,13 +402,14 @@ def run_link_case(n: int, folder: Path, *, load: int = 0, duration: float = DEFA
             with threadpool_limits(limits=1):  # as GroundStation.fly plans
                 station.discover()
                 station.take_off()
-                t0, wall0, cpu0 = clock.now(), time.monotonic(), time.process_time()
-                vcpu0 = _process_cpu(case.vehicles_pid)
-                station.reconfigure()
-                wall = time.monotonic() - wall0
-                case.station_cpu = (time.process_time() - cpu0) / wall
-                case.vehicles_cpu = (_process_cpu(case.vehicles_pid) - vcpu0) / wall
-                window = (t0, clock.now())
+                loop = (clock.now(), time.monotonic(), time.process_time(), _process_cpu(case.vehicles_pid))
+                try:
+                    station.reconfigure()
+                finally:  # a loop cut short by a failure is measured up to it
+                    wall = time.monotonic() - loop[1]
+                    case.station_cpu = (time.process_time() - loop[2]) / wall
+                    case.vehicles_cpu = (_process_cpu(case.vehicles_pid) - loop[3]) / wall
+                    window = (loop[0], clock.now())
                 station.pump(0.2)
         except MissionError as exc:
             case.failure = str(exc)
@@ -528,7 +529,7 @@ def _cells(c: LinkCase) -> list[str]:
     load = "idle" if c.load == 0 else f"{c.load} busy"
     plan = _pair(c.plan_median, c.plan_max, _ms)
     if m is None:
-        return [str(c.n), load, "—", "—", "—", "—", "—", plan, "—", "—", f"no ({c.failure})"]
+        return [str(c.n), load, "—", "—", "—", "—", "—", plan, "—", "—", _verdict(c)]
     pct = lambda x: f"{100 * x:.0f}%" if math.isfinite(x) else "—"  # noqa: E731
     return [str(c.n), load, f"{m.rate_min:.2f} / {m.rate_median:.2f}", _pair(m.late_p95, m.late_max, _ms),
             _pair(m.between_p95, m.between_max, _ms), _pair(m.latency_median, m.latency_p95, _ms),
@@ -537,12 +538,20 @@ def _cells(c: LinkCase) -> list[str]:
             _pair(c.station_cpu, c.vehicles_cpu, pct), _verdict(c)]
 
 
+def _short(text: str, limit: int = 48) -> str:
+    """A failure in a table cell: vehicle lists cut to their ends ("vehicles 57, ..., 100 lost")."""
+    import re
+
+    text = re.sub(r"(\d+), (?:\d+, )+(\d+)", r"\1, ..., \2", text)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def _verdict(c: LinkCase) -> str:
     """yes, or no with the reason: a failure, a vehicle under the rate, or late setpoints (only
     in the gaps the plans leave, or also between plans)."""
     m = c.metrics
     if c.failure or m is None:
-        return f"no ({c.failure})"
+        return f"no ({_short(c.failure or '')})"
     if c.real_time:
         return "yes"
     if m.rate_min < RATE_OK:
