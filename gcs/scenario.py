@@ -36,6 +36,9 @@ OPTIMAL_ASSIGNMENT = "optimal"
 TABLE11_INPUT_BOUNDS_DEG = {"roll": (-45.0, 45.0), "pitch": (-45.0, 45.0), "yaw": (-90.0, 90.0)}
 TABLE11_SPEED = (-15.0, 15.0)
 
+LOST_SLOT_RULES = ("nearest", "assigned")
+"""Rules for the slot a lost vehicle's formation drops (:attr:`Scenario.lost_slot`)."""
+
 COINCIDENT = 1e-6
 """Two starts or two slots closer than this (m) are the same point: always an error."""
 
@@ -65,6 +68,11 @@ class Scenario:
     obstacles: tuple[Obstacle, ...]
     controller: RHCConfig
     seed: int
+    lost_slot: str = "nearest"
+    """How the formation shrinks when a vehicle is lost in flight (the file's ``lost_slot``):
+    ``nearest`` drops the slot nearest the lost vehicle's last position, ``assigned`` the slot it
+    was flying to; the leader's slot is never dropped. A vehicle that joins later brings the
+    most recently dropped slot back."""
     site: Site = Site()
     """Where the scenario's frame sits in the world (the file's ``[site]`` table): a geodetic
     origin and the height of z = 0 above the ground (``mavlink_bridge.frames``)."""
@@ -289,12 +297,14 @@ class _Builder:
         obstacles = self.obstacles(data.get("obstacles", []), controller)
         self.check_geometry(starts, slots, controller, obstacles)
         site = self.site(data.get("site", {}))
+        lost_slot = self.choice(data.get("lost_slot", "nearest"), "lost_slot", LOST_SLOT_RULES)
         for a in (starts, slots):
             a.flags.writeable = False
         return Scenario(
             name=name, description=description, source=source, starts=starts, slots=slots,
             leader=leader - 1, leader_slot=leader_slot, assignment=assignment,
             obstacles=obstacles, controller=controller, seed=seed, site=site,
+            lost_slot=lost_slot,
         )
 
     def site(self, table: Any) -> Site:
@@ -512,7 +522,7 @@ _KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...], _Build]] = {
     "random_sphere": (("center", "radius", "count", "seed", "min_separation"), ("center", "radius", "count"), _random_sphere),
 }
 
-_TOP_KEYS = ("name", "description", "seed", "leader", "leader_slot", "assignment", "site",
+_TOP_KEYS = ("name", "description", "seed", "leader", "leader_slot", "assignment", "site", "lost_slot",
              "starts", "targets", "obstacles", "controller")
 _CONTROLLER_KEYS = ("model", "horizon", "p", "m", "Q", "penalty_weight", "d_safe", "d_com",
                     "collisions", "input_bounds", "state_bounds", "optimizer", "optimizer_params",

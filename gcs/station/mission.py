@@ -25,7 +25,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gcs.assignment import assign_targets
-from gcs.rhc import RecedingHorizonController, RHCConfig
+from gcs.rhc import Obstacle, RecedingHorizonController, RHCConfig
 from gcs.safety import check_plan
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
@@ -38,6 +38,7 @@ from mavlink_bridge.telemetry import CommandAck, StatusText, decode
 from .attitude_loop import AttitudeLoop
 from .clock import Clock
 from .fleet_state import FleetState
+from .membership import Formation, LostVehicle
 from .vehicle_limits import PARAMETERS, VehicleLimits
 
 
@@ -76,6 +77,11 @@ class StationOptions:
     """Fly to the scenario's starts before the reconfiguration."""
     max_fix_age: float = 1.0
     """Seconds after which a vehicle's position is too old to plan from."""
+    lost_after: float = 3.0
+    """Seconds without a heartbeat after which a vehicle is declared lost."""
+    min_vehicles: int | None = None
+    """Start with this many of the scenario's vehicles if the others are not heard within
+    ``discover_timeout``; they join when they appear. None: wait for all of them."""
 
 
 @dataclass
@@ -116,6 +122,11 @@ class FlightOutcome:
     reconfigure_started: float | None = None
     reconfigure_ended: float | None = None
     plans_refused: int = 0
+    losses: list[tuple[float, int]] = field(default_factory=list)
+    """(time, system) of every vehicle declared lost."""
+    joins: list[tuple[float, int]] = field(default_factory=list)
+    """(time, system) of every vehicle that joined the formation after the start."""
+    final_members: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -145,7 +156,7 @@ class GroundStation:
         self.options = options or StationOptions()
         if self.options.encoder not in ("velocity", "attitude"):
             raise ValueError(f"encoder must be velocity or attitude, got {self.options.encoder!r}")
-        self.fleet = FleetState(self.systems, scenario.site)
+        self.fleet = FleetState(self.systems, scenario.site, lost_after=self.options.lost_after)
         self.tracker = commands.CommandTracker(self.link.send, self.link.mav)
         self.outcome = FlightOutcome(setpoints_sent={s: 0 for s in self.systems})
         self._on_event = on_event
@@ -158,6 +169,13 @@ class GroundStation:
         self._window_min = math.inf
         self.limits = VehicleLimits()
         """What the vehicles can fly (their WPNAV_* parameters once read); plans are shaped to it."""
+        self.present: list[int] = list(self.systems)
+        """The scenario's vehicles found at the start (all of them unless ``min_vehicles``)."""
+        self.formation: Formation | None = None
+        self.joining: dict[int, _TakeoffState] = {}
+        """Vehicles heard after the start, on their way up to join."""
+        self.taken_as_they_are = False
+        self.targets_by_system: dict[int, np.ndarray] = {}
         self.t0 = self.clock.now()
 
     # ------------------------------------------------------------------ plumbing
@@ -212,28 +230,28 @@ class GroundStation:
                 self.outcome.setpoints_sent[s] += 1
 
     def _watch_separation(self, now: float) -> None:
-        if len(self.systems) < 2 or not self.fleet.have_positions():
+        """The least distance between any two vehicles in the air (not the lost), as reported."""
+        vs = self.fleet.vehicles
+        watched = [s for s in dict.fromkeys([*self._flying_now(), *self.joining])
+                   if vs[s].position is not None and vs[s].armed]
+        if len(watched) < 2:
             return
-        if not any(v.armed for v in self.fleet.vehicles.values()):
-            return
-        x = self.fleet.positions()
+        x = self._positions(watched)
         d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
         d[np.diag_indices(len(x))] = np.inf
-        k = int(np.argmin(d))
-        i, j = divmod(k, len(x))
+        i, j = divmod(int(np.argmin(d)), len(x))
         dmin = float(d[i, j])
         self._window_min = min(self._window_min, dmin)
         if dmin < self.outcome.least_separation:
             self.outcome.least_separation = dmin
-            self.outcome.least_pair = (self.systems[i], self.systems[j])
+            self.outcome.least_pair = (watched[i], watched[j])
         d_safe = self.scenario.controller.d_safe
-        if d_safe > 0:  # as gcs.safety: only d_safe = 0 switches the check off
-            if dmin < d_safe and len(self.outcome.breaches) < 100:
-                text = (f"SAFETY BREACH: vehicles {self.systems[i]} and {self.systems[j]} {dmin:.3f} m apart "
-                        f"(D_safe {d_safe:g} m) at t = {now - self.t0:.2f} s")
-                if not self.outcome.breaches or self.outcome.breaches[-1].split(" at t")[0] != text.split(" at t")[0]:
-                    self.event(text)
-                self.outcome.breaches.append(text)
+        if d_safe > 0 and dmin < d_safe and len(self.outcome.breaches) < 100:  # only d_safe = 0 turns it off
+            text = (f"SAFETY BREACH: vehicles {watched[i]} and {watched[j]} {dmin:.3f} m apart "
+                    f"(D_safe {d_safe:g} m) at t = {now - self.t0:.2f} s")
+            if not self.outcome.breaches or self.outcome.breaches[-1].split(" at t")[0] != text.split(" at t")[0]:
+                self.event(text)
+            self.outcome.breaches.append(text)
 
     def wait_until(self, condition: Callable[[], bool], timeout: float) -> bool:
         end = self.clock.now() + timeout
@@ -244,97 +262,120 @@ class GroundStation:
         return condition()
 
     def stop_all(self) -> None:
-        """Zero velocity to every vehicle, streamed from now on."""
-        self._velocity = {s: np.zeros(3) for s in self.systems}
+        """Zero velocity to every vehicle in flight (not the lost), streamed from now on."""
+        self._velocity = {s: np.zeros(3) for s in self._flying_now()}
         self._stream_setpoints()
 
     # ------------------------------------------------------------------ phases
     def discover(self) -> None:
+        """Wait for the scenario's vehicles (all, or ``min_vehicles`` of them), ask for their
+        telemetry and read their limits."""
         self.event(f"waiting for {len(self.systems)} vehicles on {self.link.url}")
-        if not self.wait_until(lambda: not self.fleet.missing(self.clock.now()), self.options.discover_timeout):
+        timeout = self.options.discover_timeout
+        if not self.wait_until(lambda: not self.fleet.missing(self.clock.now()), timeout):
             missing = self.fleet.missing(self.clock.now())
-            raise MissionError(f"vehicles {_ids(missing)} not heard within {self.options.discover_timeout:g} s on {self.link.url}")
-        self.event(f"all {len(self.systems)} vehicles heard")
-        now = self.clock.now()
-        for s in self.systems:
-            self.tracker.send(s, commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, self.options.telemetry_rate), now)
-        self.pump(0.2)
-        for s in self.systems:
-            self.tracker.send(s, commands.message_interval(MAV.MAVLINK_MSG_ID_ATTITUDE, self.options.telemetry_rate), now)
-        if not self.wait_until(self.fleet.have_positions, 10.0):
-            missing = [s for s, v in self.fleet.vehicles.items() if v.position is None]
+            heard = len(self.systems) - len(missing)
+            need = self.options.min_vehicles
+            if need is None or heard < need:
+                raise MissionError(f"vehicles {_ids(missing)} not heard within {timeout:g} s on {self.link.url}")
+            self.present = [s for s in self.systems if s not in missing]
+            self.event(f"vehicles {_ids(missing)} not heard within {timeout:g} s: starting with {heard}; "
+                       "the others join when they are heard")
+        else:
+            self.event(f"all {len(self.systems)} vehicles heard")
+        for s in self.present:
+            self._request_streams(s)
+        if not self.wait_until(lambda: all(self.fleet.vehicles[s].position is not None for s in self.present), 10.0):
+            missing = [s for s in self.present if self.fleet.vehicles[s].position is None]
             raise MissionError(f"vehicles {_ids(missing)} sent no GLOBAL_POSITION_INT after SET_MESSAGE_INTERVAL")
         self.read_limits()
 
     def read_limits(self, timeout: float = 3.0) -> None:
         """Ask every vehicle for its speed and acceleration limits (PARAM_REQUEST_READ)."""
-        for s in self.systems:
+        vehicles = [self.fleet.vehicles[s] for s in self.present]
+        for v in vehicles:
             for name in PARAMETERS:
-                self.link.send(commands.param_request_read(self.link.mav, s, name), s)
-        have = lambda: all(name in v.params for v in self.fleet.vehicles.values() for name in PARAMETERS)  # noqa: E731
+                self.link.send(commands.param_request_read(self.link.mav, v.system, name), v.system)
+        have = lambda: all(name in v.params for v in vehicles for name in PARAMETERS)  # noqa: E731
         self.wait_until(have, timeout)
         limits = VehicleLimits()
-        for v in self.fleet.vehicles.values():
+        for v in vehicles:
             for name, value in v.params.items():
                 if name in PARAMETERS:
                     limits = limits.with_parameter(name, value)
         self.limits = limits
-        silent = [s for s, v in self.fleet.vehicles.items() if not all(n in v.params for n in PARAMETERS)]
+        silent = [v.system for v in vehicles if not all(n in v.params for n in PARAMETERS)]
         note = f" (ArduPilot defaults for vehicles {_ids(silent)}, which did not answer)" if silent else ""
         self.event(f"vehicle limits: {limits.speed_xy:g} m/s horizontal, {limits.speed_up:g} up, "
                    f"{limits.speed_down:g} down, {limits.accel_xy:g} m/s^2{note}")
 
+    def _request_streams(self, system: int) -> None:
+        now = self.clock.now()
+        self.tracker.send(system, commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, self.options.telemetry_rate), now)
+        self.pump(0.05)
+        self.tracker.send(system, commands.message_interval(MAV.MAVLINK_MSG_ID_ATTITUDE, self.options.telemetry_rate), now)
+
+    def _takeoff_altitude(self) -> float:
+        return self.options.takeoff_altitude if self.options.takeoff_altitude is not None else self.scenario.site.z0_height
+
     def take_off(self) -> None:
         """GUIDED, arm (retrying a refusal until ``ready_timeout``), NAV_TAKEOFF, climb."""
-        alt = self.options.takeoff_altitude if self.options.takeoff_altitude is not None else self.scenario.site.z0_height
-        self._check_apart("before take-off")
-        airborne: set[int] = {s for s, v in self.fleet.vehicles.items()
-                              if v.armed and v.mode == GUIDED and (v.relative_altitude or 0) > 0.8 * alt}
-        if airborne:
-            self.event(f"vehicles {_ids(sorted(airborne))} already flying in GUIDED: taken as they are")
-        refusals: dict[int, int] = {s: 0 for s in self.systems}
-        last_try: dict[int, float] = {s: -math.inf for s in self.systems}
+        alt = self._takeoff_altitude()
+        self._check_apart("before take-off", self.present)
+        flying = [s for s in self.present if self._flying(s, 0.8 * alt)]
+        if flying:
+            self.taken_as_they_are = True
+            self.event(f"vehicles {_ids(flying)} already flying in GUIDED: taken as they are")
+        states = {s: _TakeoffState(airborne=s in flying) for s in self.present}
         start = self.clock.now()
-        while len(airborne) < len(self.systems):
+        while not all(st.airborne for st in states.values()):
             now = self.clock.now()
             if now - start > self.options.ready_timeout:
-                late = [s for s in self.systems if s not in airborne]
+                late = [s for s, st in states.items() if not st.airborne]
                 why = "; ".join(f"{s}: {self._why_not_ready(s)}" for s in late)
                 raise MissionError(f"vehicles {_ids(late)} not flying after {self.options.ready_timeout:g} s ({why})")
-            for s in self.systems:
-                v = self.fleet.vehicles[s]
-                if s in airborne:
-                    continue
-                climbing = v.velocity is not None and abs(float(v.velocity[2])) > 0.3
-                if (v.relative_altitude or 0.0) >= alt - 0.5 and v.armed and not climbing:
-                    airborne.add(s)
-                    self.event(f"vehicle {s} airborne at {v.relative_altitude:.1f} m")
-                    continue
-                if now - last_try[s] < 1.0:
-                    continue
-                if v.mode != GUIDED:
-                    if self._idle(s, MAV.MAV_CMD_DO_SET_MODE):
-                        self.tracker.send(s, commands.set_mode(GUIDED), now)
-                        last_try[s] = now
-                elif not v.armed:
-                    entry = self.tracker.state(s, MAV.MAV_CMD_COMPONENT_ARM_DISARM)
-                    if entry is None or entry.done:
-                        if entry is not None and entry.state == commands.REJECTED:
-                            refusals[s] += 1
-                            if refusals[s] == 1:
-                                self.event(f"vehicle {s} refused to arm ({self._why_not_ready(s)}); retrying")
-                        if entry is None or now - entry.sent_at >= 2.0:
-                            self.tracker.send(s, commands.arm(), now)
-                            last_try[s] = now
-                else:
-                    entry = self.tracker.state(s, MAV.MAV_CMD_NAV_TAKEOFF)
-                    if entry is None or (entry.done and entry.state != commands.ACCEPTED) or (
-                            entry.state == commands.ACCEPTED and now - entry.sent_at > 30.0):
-                        self.tracker.send(s, commands.takeoff(alt), now)
-                        last_try[s] = now
-                        self.event(f"vehicle {s} armed; taking off to {alt:g} m")
+            for s, st in states.items():
+                self._takeoff_step(s, st, now, alt)
             self.pump(0.1)
         self.event("all vehicles airborne")
+
+    def _flying(self, system: int, above: float) -> bool:
+        v = self.fleet.vehicles[system]
+        return v.armed and v.mode == GUIDED and (v.relative_altitude or 0.0) > above
+
+    def _takeoff_step(self, s: int, st: "_TakeoffState", now: float, alt: float) -> None:
+        """One step of a vehicle's way up: GUIDED, arm (a refusal retried, its reason told once), take off."""
+        if st.airborne:
+            return
+        v = self.fleet.vehicles[s]
+        climbing = v.velocity is not None and abs(float(v.velocity[2])) > 0.3
+        if (v.relative_altitude or 0.0) >= alt - 0.5 and v.armed and not climbing:
+            st.airborne = True
+            self.event(f"vehicle {s} airborne at {v.relative_altitude:.1f} m")
+            return
+        if now - st.last_try < 1.0:
+            return
+        if v.mode != GUIDED:
+            if self._idle(s, MAV.MAV_CMD_DO_SET_MODE):
+                self.tracker.send(s, commands.set_mode(GUIDED), now)
+                st.last_try = now
+        elif not v.armed:
+            entry = self.tracker.state(s, MAV.MAV_CMD_COMPONENT_ARM_DISARM)
+            if entry is None or entry.done:
+                if entry is not None and entry.state == commands.REJECTED:
+                    st.refusals += 1
+                    if st.refusals == 1:
+                        self.event(f"vehicle {s} refused to arm ({self._why_not_ready(s)}); retrying")
+                if entry is None or now - entry.sent_at >= 2.0:
+                    self.tracker.send(s, commands.arm(), now)
+                    st.last_try = now
+        else:
+            entry = self.tracker.state(s, MAV.MAV_CMD_NAV_TAKEOFF)
+            if entry is None or (entry.done and entry.state != commands.ACCEPTED) or (
+                    entry.state == commands.ACCEPTED and now - entry.sent_at > 30.0):
+                self.tracker.send(s, commands.takeoff(alt), now)
+                st.last_try = now
+                self.event(f"vehicle {s} armed; taking off to {alt:g} m")
 
     def _idle(self, system: int, command: int) -> bool:
         entry = self.tracker.state(system, command)
@@ -351,22 +392,83 @@ class GroundStation:
             parts.append(repr(text))
         return ", ".join(parts)
 
-    def _check_apart(self, when: str) -> None:
+    def _check_apart(self, when: str, systems: list[int]) -> None:
         d_safe = self.scenario.controller.d_safe
-        x = self.fleet.positions()
+        x = self._positions(systems)
         for i in range(len(x)):
             for j in range(i + 1, len(x)):
                 d = float(np.linalg.norm(x[i] - x[j]))
                 if d < d_safe:
-                    raise MissionError(f"{when}: vehicles {self.systems[i]} and {self.systems[j]} are {d:.2f} m apart, "
+                    raise MissionError(f"{when}: vehicles {systems[i]} and {systems[j]} are {d:.2f} m apart, "
                                        f"under D_safe {d_safe:g} m; move them apart first")
 
-    def fly_rhc(self, targets: np.ndarray, config: RHCConfig, tolerance: float, phase: str,
-                max_horizons: int) -> bool:
-        """Close the loop: plan each horizon from telemetry, send only safe plans; True when the
-        RMS error stayed under ``tolerance`` for ``options.hold`` seconds."""
+    def _positions(self, systems: list[int], t: float | None = None) -> np.ndarray:
+        vs = self.fleet.vehicles
+        if t is None:
+            return np.stack([vs[s].position for s in systems])
+        return np.stack([vs[s].position_at(t) for s in systems])
+
+    # ------------------------------------------------------------------ membership
+    def _membership_changes(self, now: float) -> list[str]:
+        """Losses and joins since the last horizon (one line each); late vehicles on their way up
+        are advanced here, one take-off step per horizon."""
+        f = self.formation
+        assert f is not None
+        changes = []
+        for s in list(f.members):
+            v = self.fleet.vehicles[s]
+            if v.last_heartbeat is None or now - v.last_heartbeat > self.fleet.lost_after:
+                lost = LostVehicle(s, v.last_heartbeat or now, v.position.copy(), v.velocity.copy(), now)
+                positions = {m: self.fleet.vehicles[m].position for m in f.members if m != s}
+                text = f.lose(lost, positions)
+                self._velocity.pop(s, None)
+                self.outcome.losses.append((now - self.t0, s))
+                changes.append(f"{text} (no heartbeat for {now - lost.last_heard:.1f} s; last at "
+                               f"{_xyz(lost.position)}, kept clear of it)")
+                if not f.members:
+                    raise MissionError("every vehicle of the formation is lost")
+        heard = set(self.fleet.heard(now))
+        for s in self.systems:
+            if s in f.members or s in self.joining or s not in heard:
+                continue
+            self.joining[s] = _TakeoffState()
+            self.event(f"vehicle {s} heard: taking it up to join the formation")
+            self._request_streams(s)
+        alt = self._takeoff_altitude()
+        for s, st in list(self.joining.items()):
+            if s not in heard:
+                continue
+            if self.fleet.vehicles[s].position is None:
+                continue
+            self._takeoff_step(s, st, now, alt)
+            if st.airborne:
+                del self.joining[s]
+                text = f.join(s)
+                self.outcome.joins.append((now - self.t0, s))
+                changes.append(text)
+        return changes
+
+    def _extra_obstacles(self, now: float) -> tuple[Obstacle, ...]:
+        """Lost vehicles (growing keep-outs) and vehicles on their way up to join."""
+        d_safe = self.scenario.controller.d_safe
+        f = self.formation
+        obstacles = list(f.keep_outs(now, d_safe, self.limits.accel_xy)) if f is not None else []
+        for s in self.joining:
+            v = self.fleet.vehicles[s]
+            if v.position is not None:
+                obstacles.append(Obstacle(tuple(float(c) for c in v.position), 0.5 * d_safe + self.limits.speed_up))
+        return tuple(obstacles)
+
+    # ------------------------------------------------------------------ the closed loop
+    def fly_rhc(self, systems: list[int], targets: np.ndarray, leader: int, config: RHCConfig,
+                tolerance: float, phase: str, max_horizons: int) -> str:
+        """Close the loop for ``systems`` (row i flies to ``targets[i]``; row ``leader`` leads):
+        plan each horizon from telemetry, send only safe plans. Returns ``reached`` when the RMS
+        error stayed under ``tolerance`` for ``options.hold`` seconds, ``changed`` when a vehicle
+        was lost or joined (the caller assigns again), ``timeout`` after ``max_horizons``."""
         sc = self.scenario
-        ctl = RecedingHorizonController(targets, sc.leader, config, seed=sc.seed, obstacles=sc.obstacles)
+        ctl = RecedingHorizonController(targets, leader, config, seed=sc.seed, obstacles=sc.obstacles)
+        self.targets_by_system = {s: targets[i] for i, s in enumerate(systems)}
         T = float(config.horizon)
         solve_est = 0.0
         start = self.clock.now()
@@ -376,42 +478,46 @@ class GroundStation:
             self._window_min = math.inf
             self.pump(max(0.0, next_plan - self.clock.now()))
             now = self.clock.now()
-            ages = self.fleet.fix_ages(now)
-            lost = self.fleet.missing(now)
-            if lost:
-                self.stop_all()
-                raise MissionError(f"vehicles {_ids(lost)} lost (no heartbeat for {self.fleet.lost_after:g} s) during {phase}")
-            x_now = self.fleet.positions(now)
+            if self.formation is not None:
+                changes = self._membership_changes(now)
+                if changes:
+                    for text in changes:
+                        self.event(f"{phase}: {text}")
+                    return "changed"
+            ages = np.array([now - (self.fleet.vehicles[s].fix_time or -math.inf) for s in systems])
+            x_now = self._positions(systems, now)
             emax, erms, _ = ctl.errors(x_now)
             if erms < tolerance:
                 within_since = now if within_since is None else within_since
                 if now - within_since >= self.options.hold:
                     self.stop_all()
                     self.event(f"{phase}: formation reached (RMS {erms:.3f} m, max {emax:.3f} m) after {k} horizons")
-                    return True
+                    return "reached"
             else:
                 within_since = None
             plan_sent, planned_min = False, math.nan
             t_solve = time.perf_counter()
             if float(ages.max()) > self.options.max_fix_age:
                 self.stop_all()
-                self.event(f"{phase}: telemetry {ages.max():.2f} s old from vehicle {self.systems[int(np.argmax(ages))]}; holding")
+                self.event(f"{phase}: telemetry {ages.max():.2f} s old from vehicle {systems[int(np.argmax(ages))]}; holding")
                 solve_wall = 0.0
             else:
-                x_plan = self.fleet.positions(now + solve_est)
+                obstacles = tuple(sc.obstacles) + self._extra_obstacles(now)
+                ctl.obstacles = obstacles
+                x_plan = self._positions(systems, now + solve_est)
                 plan = ctl.plan(x_plan)
                 solve_wall = time.perf_counter() - t_solve
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 velocities[0] = self.limits.shape(velocities[0], x_plan, targets)
                 # The check between the planner and the wire: exactly what will be sent.
-                verdict = check_plan(x_plan, velocities, T, config.d_safe, sc.obstacles)
+                verdict = check_plan(x_plan, velocities, T, config.d_safe, obstacles)
                 planned_min = verdict.least_distance
                 if plan.refused:
                     self.outcome.plans_refused += 1
                     self.event(f"{phase}: the optimizer's plan was refused ({plan.proposed.describe()}); "
                                f"flying its safe fallback ({plan.fallback})")
                 if verdict.no_worse:
-                    self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(self.systems)}
+                    self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(systems)}
                     self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
                     plan_sent = True
                 else:
@@ -432,46 +538,61 @@ class GroundStation:
             next_plan = max(next_plan + T, self.clock.now())
         self.stop_all()
         self.event(f"{phase}: not reached within {max_horizons} horizons")
-        return False
+        return "timeout"
 
     def stage(self) -> None:
-        """Fly to the scenario's starts, each vehicle to the nearest free start (collision free)."""
+        """Fly to the scenario's starts, each vehicle to the nearest free start (collision free).
+        Skipped when the vehicles were found already flying (a restarted ground station takes
+        them as they are)."""
+        if self.taken_as_they_are:
+            self.event("staging skipped: the vehicles were already flying")
+            return
+        systems = self.present
         starts = np.asarray(self.scenario.starts, dtype=float)
-        a = assign_targets(self.fleet.positions(), starts, "optimal")
+        a = assign_targets(self._positions(systems), starts, "optimal")
         tol = self.options.stage_tolerance
-        if rms_error(self.fleet.positions(), starts[a.slots]) < tol:
+        if rms_error(self._positions(systems), starts[a.slots]) < tol:
             self.event("vehicles already at their starts")
             return
         self.event("staging: flying to the scenario's starts")
         cfg = self.scenario.controller
-        if not self.fly_rhc(starts[a.slots], cfg, tol, "stage", max(60, cfg.max_horizons)):
+        if self.fly_rhc(systems, starts[a.slots], 0, cfg, tol, "stage", max(60, cfg.max_horizons)) != "reached":
             raise MissionError(f"staging: the vehicles did not reach the scenario's starts (RMS tolerance {tol:g} m)")
 
     def reconfigure(self) -> None:
+        """Assign and fly; a vehicle lost or joining ends the epoch and the assignment is solved again."""
         sc = self.scenario
-        x = self.fleet.positions()
-        fixed = {sc.leader: sc.leader_slot} if sc.leader_slot is not None else None
-        a = assign_targets(x, sc.slots, sc.assignment, fixed=fixed, seed=sc.seed)
-        targets = np.asarray(sc.slots)[a.slots]
-        self.outcome.assignment, self.outcome.targets = a.slots, targets
-        self.event(f"assignment ({a.method}): slots {' '.join(map(str, a.one_based()))}, total {a.total:.2f} m")
+        self.formation = f = Formation.of(sc, self.systems, self.present)
         tol = self.options.tolerance if self.options.tolerance is not None else sc.controller.error_tolerance
         horizons = self.options.max_horizons or max(30, sc.controller.max_horizons)
         self.outcome.reconfigure_started = self.clock.now() - self.t0
-        reached = self.fly_rhc(targets, sc.controller, tol, "reconfigure", horizons)
+        result = "changed"
+        for _epoch in range(4 * len(self.systems) + 1):
+            targets, leader_row, a = f.assign(self._positions(f.members))
+            self.outcome.assignment, self.outcome.targets = a.slots, targets
+            self.event(f"assignment ({a.method}) for {f.describe()}: vehicles {_ids(f.members)} to slots "
+                       f"{' '.join(str(f.slots[int(k)] + 1) for k in a.slots)}, total {a.total:.2f} m")
+            result = self.fly_rhc(f.members, targets, leader_row, sc.controller, tol, "reconfigure", horizons)
+            if result != "changed":
+                break
+        self.outcome.final_members = list(f.members)
         self.outcome.reconfigure_ended = self.clock.now() - self.t0
-        self.outcome.reached = reached
-        if reached:
+        self.outcome.reached = result == "reached"
+        if self.outcome.reached:
             self.outcome.time_to_formation = self.outcome.reconfigure_ended - self.outcome.reconfigure_started - self.options.hold
 
+    def _flying_now(self) -> list[int]:
+        return self.formation.members if self.formation is not None else self.present
+
     def finish(self) -> None:
+        members = self._flying_now()
         if self.options.land:
             now = self.clock.now()
             self._velocity = {}
-            for s in self.systems:
+            for s in members:
                 self.tracker.send(s, commands.set_mode(LAND), now)
             self.event("landing")
-            landed = self.wait_until(lambda: all(not v.armed for v in self.fleet.vehicles.values()), 90.0)
+            landed = self.wait_until(lambda: all(not self.fleet.vehicles[s].armed for s in members), 90.0)
             self.event("all vehicles landed and disarmed" if landed else "not every vehicle disarmed within 90 s of LAND")
         else:
             self.stop_all()
@@ -495,6 +616,17 @@ class GroundStation:
             if self._velocity:
                 self.stop_all()
         return self.outcome
+
+
+@dataclass
+class _TakeoffState:
+    airborne: bool = False
+    refusals: int = 0
+    last_try: float = -math.inf
+
+
+def _xyz(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{c:.1f}" for c in p) + ")"
 
 
 def rms_error(positions: np.ndarray, targets: np.ndarray) -> float:
