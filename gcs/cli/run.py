@@ -29,8 +29,16 @@ DEFAULT_SCENARIO = "table10-line-to-circle-9"
 
 
 def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float], max_horizons: Optional[int],
-             ready_timeout: float, no_stage: bool):
+             ready_timeout: float, no_stage: bool, *, lost_after: float = 3.0, min_vehicles: Optional[int] = None,
+             discover_timeout: float = 30.0):
     from gcs.station.mission import StationOptions
+
+    if not lost_after > 0:
+        raise UserError(f"--lost-after must be a positive number of seconds, got {lost_after:g}")
+    if min_vehicles is not None and min_vehicles < 1:
+        raise UserError(f"--min-vehicles must be at least 1, got {min_vehicles}")
+    if not discover_timeout > 0:
+        raise UserError(f"--discover-timeout must be a positive number of seconds, got {discover_timeout:g}")
 
     if encoder not in ("velocity", "attitude"):
         raise UserError(f"--encoder must be velocity or attitude, got {encoder!r}")
@@ -39,7 +47,8 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
     if tolerance is not None and not tolerance > 0:
         raise UserError(f"--tolerance must be a positive number of metres, got {tolerance:g}")
     return StationOptions(encoder=encoder, land=land, tolerance=tolerance, max_horizons=max_horizons,
-                          ready_timeout=ready_timeout, stage=not no_stage)
+                          ready_timeout=ready_timeout, stage=not no_stage, lost_after=lost_after,
+                          min_vehicles=min_vehicles, discover_timeout=discover_timeout)
 
 
 def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
@@ -219,6 +228,9 @@ def connect(
     tolerance: Optional[float] = typer.Option(None, "--tolerance", help="RMS formation error (m) that counts as reached."),
     max_horizons: Optional[int] = typer.Option(None, "--max-horizons", help="Give up after this many horizons."),
     ready_timeout: float = typer.Option(120.0, "--ready-timeout", help="Seconds to keep retrying a refused arm (SITL's EKF takes ~40 s)."),
+    lost_after: float = typer.Option(3.0, "--lost-after", help="Seconds without a heartbeat before a vehicle is declared lost."),
+    min_vehicles: Optional[int] = typer.Option(None, "--min-vehicles", show_default="all", help="Start with this many vehicles if the others are not heard within --discover-timeout; they join when heard."),
+    discover_timeout: float = typer.Option(30.0, "--discover-timeout", help="Seconds to wait for the vehicles' heartbeats."),
     no_stage: bool = typer.Option(False, "--no-stage", help="Start the reconfiguration from where the vehicles are."),
     forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
@@ -230,7 +242,8 @@ def connect(
     sc = load_scenario(scenario)
     for url in urls:
         parse_url(url)
-    options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage)
+    options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage,
+                       lost_after=lost_after, min_vehicles=min_vehicles, discover_timeout=discover_timeout)
     systems = _parse_sysids(sysids, sc.n_vehicles)
     folder = out if out is not None else Path("results") / f"connect-{sc.name}"
     make_output_folder(folder)

@@ -41,6 +41,9 @@ def report_dict(outcome: FlightOutcome, context: dict[str, Any], metrics: dict[s
         "breaches_live": outcome.breaches[:20],
         "breach_count_live": len(outcome.breaches),
         "plans_refused": outcome.plans_refused,
+        "vehicles_lost": [{"t": round(t, 3), "system": s} for t, s in outcome.losses],
+        "vehicles_joined": [{"t": round(t, 3), "system": s} for t, s in outcome.joins],
+        "final_members": outcome.final_members,
         "horizons": len(outcome.rows),
         "setpoints_sent": outcome.setpoints_sent,
         "assignment_slots_1based": None if outcome.assignment is None else [int(s) + 1 for s in outcome.assignment],
@@ -89,6 +92,7 @@ def report_markdown(d: dict[str, Any]) -> str:
     lines += [
         f"- least separation seen live: {_fmt(d.get('least_separation_live_m'))} m (vehicles {d.get('least_pair_live')})",
         f"- horizons: {d['horizons']}, plans refused by the safety check: {d['plans_refused']}",
+        f"- vehicles lost: {_when(d['vehicles_lost'])}; joined late: {_when(d['vehicles_joined'])}",
         f"- setpoints sent per vehicle: {d['setpoints_sent']}",
         "",
         "## Events",
@@ -96,6 +100,10 @@ def report_markdown(d: dict[str, Any]) -> str:
     ]
     lines += [f"- {e['t']:8.2f} s  {e['text']}" for e in d["events"]]
     return "\n".join(lines) + "\n"
+
+
+def _when(entries: list[dict[str, Any]]) -> str:
+    return ", ".join(f"{e['system']} at {e['t']:.2f} s" for e in entries) or "none"
 
 
 def _fmt(x: Any) -> str:
