@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from gcs.assignment import assign_targets
 from gcs.rhc import Obstacle, RecedingHorizonController, RHCConfig
-from gcs.safety import check_plan
+from gcs.safety import check_plan, yield_scales
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import GUIDED, LAND, MAV
@@ -417,8 +417,8 @@ class GroundStation:
         changes = []
         for s in list(f.members):
             v = self.fleet.vehicles[s]
-            if v.last_heartbeat is None or now - v.last_heartbeat > self.fleet.lost_after:
-                lost = LostVehicle(s, v.last_heartbeat or now, v.position.copy(), v.velocity.copy(), now)
+            if self._silent(v, now):
+                lost = LostVehicle(s, v.last_heard or now, v.position.copy(), v.velocity.copy(), now)
                 positions = {m: self.fleet.vehicles[m].position for m in f.members if m != s}
                 text = f.lose(lost, positions)
                 self._velocity.pop(s, None)
@@ -427,7 +427,7 @@ class GroundStation:
                                f"{_xyz(lost.position)}, kept clear of it)")
                 if not f.members:
                     raise MissionError("every vehicle of the formation is lost")
-        heard = set(self.fleet.heard(now))
+        heard = {s for s in self.systems if self._heartbeat_since(s, now)}
         for s in self.systems:
             if s in f.members or s in self.joining or s not in heard:
                 continue
@@ -447,6 +447,30 @@ class GroundStation:
                 self.outcome.joins.append((now - self.t0, s))
                 changes.append(text)
         return changes
+
+    def _silent(self, v: Any, now: float) -> bool:
+        """Lost: nothing at all from it for ``lost_after``, or no heartbeat for twice that (a
+        lossy link drops heartbeats; telemetry alone keeps a vehicle only so long)."""
+        lost_after = self.fleet.lost_after
+        heard = v.last_heard if v.last_heard is not None else v.last_heartbeat
+        return (heard is None or now - heard > lost_after
+                or v.last_heartbeat is None or now - v.last_heartbeat > 2 * lost_after)
+
+    def _heartbeat_since(self, system: int, now: float) -> bool:
+        """A recent heartbeat, and, for a vehicle declared lost, one that came after that."""
+        v = self.fleet.vehicles[system]
+        if v.last_heartbeat is None or now - v.last_heartbeat > self.fleet.lost_after:
+            return False
+        lost = self.formation.lost.get(system) if self.formation is not None else None
+        return lost is None or v.last_heartbeat > lost.declared
+
+    def _stale_keep_out(self, system: int, age: float) -> Obstacle:
+        """Where a vehicle whose last fix is ``age`` seconds old can be: its last velocity held
+        that long, plus braking-scale drift, round the dead-reckoned position."""
+        v = self.fleet.vehicles[system]
+        speed = float(np.linalg.norm(v.velocity))
+        reach = speed * age + 0.5 * self.limits.accel_xy * age ** 2
+        return Obstacle(tuple(float(c) for c in v.position), reach + 0.5 * self.scenario.controller.d_safe)
 
     def _extra_obstacles(self, now: float) -> tuple[Obstacle, ...]:
         """Lost vehicles (growing keep-outs) and vehicles on their way up to join."""
@@ -497,20 +521,36 @@ class GroundStation:
                 within_since = None
             plan_sent, planned_min = False, math.nan
             t_solve = time.perf_counter()
-            if float(ages.max()) > self.options.max_fix_age:
+            stale = np.flatnonzero(ages > self.options.max_fix_age)
+            if stale.size == len(systems):
                 self.stop_all()
-                self.event(f"{phase}: telemetry {ages.max():.2f} s old from vehicle {systems[int(np.argmax(ages))]}; holding")
+                self.event(f"{phase}: telemetry {ages.min():.2f} s old or older from every vehicle; holding")
                 solve_wall = 0.0
             else:
-                obstacles = tuple(sc.obstacles) + self._extra_obstacles(now)
+                # A vehicle whose position is too old is not planned for: it is told to stop and
+                # kept clear of, as far as it could have gone since its last fix.
+                obstacles = tuple(sc.obstacles) + self._extra_obstacles(now) + tuple(
+                    self._stale_keep_out(systems[i], float(ages[i])) for i in stale)
+                if stale.size:
+                    self.event(f"{phase}: telemetry from vehicles {_ids([systems[i] for i in stale])} "
+                               f"{ages[stale].max():.2f} s old: told to stop and kept clear of")
                 ctl.obstacles = obstacles
                 x_plan = self._positions(systems, now + solve_est)
                 plan = ctl.plan(x_plan)
                 solve_wall = time.perf_counter() - t_solve
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 velocities[0] = self.limits.shape(velocities[0], x_plan, targets)
+                velocities[0][stale] = 0.0
                 # The check between the planner and the wire: exactly what will be sent.
                 verdict = check_plan(x_plan, velocities, T, config.d_safe, obstacles)
+                if not verdict.no_worse:
+                    # Shaping changed the controller's checked plan (a vertical cap bends a
+                    # path): slow the vehicles involved until it passes (stopped always does).
+                    scales = yield_scales(x_plan, velocities[0], T, config.d_safe, obstacles)
+                    velocities[0] *= scales[:, None]
+                    slowed = [systems[i] for i in np.flatnonzero(scales < 1.0)]
+                    verdict = check_plan(x_plan, velocities, T, config.d_safe, obstacles)
+                    self.event(f"{phase}: shaped plan slowed for vehicles {_ids(slowed)} to keep clear")
                 planned_min = verdict.least_distance
                 if plan.refused:
                     self.outcome.plans_refused += 1

@@ -1,0 +1,187 @@
+"""Faults the ground station survives, end to end over loopback UDP: a vehicle lost mid-manoeuvre
+(the leader, too), a vehicle that joins late, the ground station itself restarting.
+
+The vehicles run in this test process (``vehicle_sim.SimulatedFleet``, one fleet per group, so
+that one group can be killed or started late); the ground station is ``formation connect`` in
+its own process. Every verdict is read from what the station wrote (its report) and from its
+.tlog through :mod:`gcs.flight_log`, which shares nothing with the station.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.flight_log import flight_metrics, load_flight
+from gcs.scenario import load_scenario
+from gcs.station.launch import homes_under_starts
+from vehicle_sim.fleet import SimulatedFleet
+
+NINE = "table10-line-to-circle-9"
+SC = load_scenario(NINE)
+SPEEDUP = 4.0
+HOMES = homes_under_starts(SC)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Station:
+    """``formation connect`` in a child process; its stdout collected line by line."""
+
+    def __init__(self, port: int, out: Path, *extra: str) -> None:
+        cmd = [sys.executable, "-m", "gcs.cli", "connect", f"udpin:127.0.0.1:{port}", "--scenario", NINE,
+               "--out", str(out), "--speedup", str(SPEEDUP), "--ready-timeout", "60", *extra]
+        self.out = out
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="200"))
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, text: str, timeout: float = 120.0) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines):
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no {text!r} from the station:\n" + "\n".join(self.lines[-40:]))
+
+    def finish(self, timeout: float = 180.0) -> int:
+        try:
+            code = self.proc.wait(timeout)
+        finally:
+            self.kill()
+        self._reader.join(5.0)
+        return code
+
+    def kill(self, sig: int = signal.SIGKILL) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            self.proc.wait(10.0)
+
+    def report(self) -> dict:
+        return json.loads((self.out / "report.json").read_text())
+
+
+@pytest.fixture
+def fleets():
+    """Start SimulatedFleets on demand; all stopped at the end."""
+    started: list[SimulatedFleet] = []
+
+    def start(first: int, last: int, port: int) -> SimulatedFleet:
+        f = SimulatedFleet(HOMES[first - 1:last], sysid_base=first, out=("127.0.0.1", port),
+                           speedup=SPEEDUP, arm_delay=2.0, seed=first)
+        started.append(f)
+        return f.start()
+
+    yield start
+    for f in started:
+        f.stop()
+
+
+def _judge(out: Path, systems: list[int]):
+    return flight_metrics(load_flight(out / "flight.tlog"), scenario=SC, systems=systems)
+
+
+def _lost_time(report: dict, system: int) -> float:
+    (t,) = [e["t"] for e in report["vehicles_lost"] if e["system"] == system]
+    return t
+
+
+@pytest.mark.parametrize("victim", [9, 5], ids=["follower", "leader"])
+def test_a_vehicle_lost_mid_manoeuvre_is_dropped_avoided_and_the_rest_complete(tmp_path, fleets, victim) -> None:
+    port = free_port()
+    station = Station(port, tmp_path, "--lost-after", "3")
+    groups = [(1, victim - 1), (victim, victim), (victim + 1, 9)]
+    started = {g: fleets(g[0], g[1], port) for g in groups if g[0] <= g[1]}
+    station.wait_for("reconfigure k=2")
+    victim_fleet = started[(victim, victim)]
+    killed_at = time.monotonic()
+    last_position = victim_fleet.positions[0].copy()
+    victim_fleet.stop()  # the vehicle is gone: no heartbeat, no telemetry, no answer
+    station.wait_for(f"vehicle {victim} lost")
+    detect_wall = time.monotonic() - killed_at
+    code = station.finish()
+    report = station.report()
+    assert code == 0, "\n".join(station.lines[-30:])
+    assert report["reached"] and [e["system"] for e in report["vehicles_lost"]] == [victim]
+    survivors = [s for s in range(1, 10) if s != victim]
+    assert sorted(report["final_members"]) == survivors
+    # detected within lost_after (3 s) plus a horizon (1 s) of the station's clock
+    assert detect_wall * SPEEDUP <= 3.0 + 1.0 + 0.5, detect_wall * SPEEDUP
+    if victim == 5:
+        assert any("leads now" in line for line in station.lines)
+    m = _judge(tmp_path, survivors)
+    assert not m.breaches and m.least_separation >= SC.controller.d_safe
+    assert m.final_error_rms < SC.controller.error_tolerance  # 8 slots, 8 vehicles: the shrunk formation
+    # after the loss the survivors keep D_safe from where the lost vehicle was last heard
+    flight = load_flight(tmp_path / "flight.tlog")
+    tracks, _ = flight.positions(SC.site)
+    t_lost = _lost_time(report, victim)
+    vt, vp = tracks[victim]
+    last = vp[-1]
+    for s in survivors:
+        t, p = tracks[s]
+        after = p[t >= t_lost - 3.0]
+        assert np.linalg.norm(after - last, axis=1).min() >= SC.controller.d_safe
+    del last_position
+
+
+def test_a_vehicle_that_joins_late_is_taken_up_and_brought_into_the_formation(tmp_path, fleets) -> None:
+    port = free_port()
+    station = Station(port, tmp_path, "--min-vehicles", "8", "--discover-timeout", "4")
+    fleets(1, 8, port)
+    station.wait_for("reconfigure k=2")
+    fleets(9, 9, port)  # the replacement arrives mid-manoeuvre
+    station.wait_for("vehicle 9 joins the formation")
+    code = station.finish()
+    report = station.report()
+    assert code == 0, "\n".join(station.lines[-30:])
+    assert [e["system"] for e in report["vehicles_joined"]] == [9] and sorted(report["final_members"]) == list(range(1, 10))
+    m = _judge(tmp_path, list(range(1, 10)))
+    assert not m.breaches and m.least_separation >= SC.controller.d_safe
+    assert m.final_error_rms < SC.controller.error_tolerance  # all nine slots filled
+
+
+def test_a_restarted_ground_station_takes_the_vehicles_as_they_are_and_completes(tmp_path, fleets) -> None:
+    port = free_port()
+    first = Station(port, tmp_path / "first")
+    fleet = fleets(1, 9, port)
+    first.wait_for("reconfigure k=3")
+    first.kill()  # kill -9 mid-manoeuvre
+    killed_sim = fleet.sim_time()
+    # The copters stop on their guided timeout (3 s of their clock) and hover.
+    while fleet.sim_time() < killed_sim + 6.0:
+        time.sleep(0.05)
+    speeds = np.linalg.norm(fleet.velocities, axis=1)
+    assert speeds.max() < 0.3, speeds
+    second = Station(port, tmp_path / "second")
+    code = second.finish()
+    assert code == 0, "\n".join(second.lines[-30:])
+    assert any("already flying in GUIDED: taken as they are" in line for line in second.lines)
+    assert any("staging skipped" in line for line in second.lines)
+    m = _judge(tmp_path / "second", list(range(1, 10)))
+    assert not m.breaches and m.final_error_rms < SC.controller.error_tolerance
+    # the first station's log survived its kill up to the cut
+    cut = load_flight(tmp_path / "first" / "flight.tlog")
+    assert cut.duration > 5.0 and not cut.stats.bad_frames
