@@ -98,7 +98,7 @@ def test_both_flights_flew_their_horizons(flights) -> None:
     normal, slow, *_ = flights
     for case in (normal, slow):
         assert case.failure is None, case.failure
-        assert case.metrics is not None
+        assert case.metrics is not None and case.lost == []
         assert case.horizons == int(DURATION)  # tolerance 0: every horizon runs
         assert len(case.plan_times) == case.horizons
 
@@ -155,7 +155,7 @@ def test_a_fleet_lost_mid_loop_is_a_failure_measured_up_to_it(flights) -> None:
     assert killed.failure is not None and "lost" in killed.failure
     assert not killed.real_time and killed.metrics is not None
     assert 2 <= killed.horizons < 3 * DURATION
-    assert link_bench._verdict(killed).startswith("no (vehicles 1, ..., 3 lost")
+    assert killed.lost == [1, 2, 3] and link_bench._verdict(killed).startswith("no (")
     assert sorted(killed.metrics.setpoints) == [1, 2, 3]
 
 

@@ -40,7 +40,9 @@ loop's first setpoint to its last:
 * **plan time** per horizon (the station's wall seconds from ``HorizonRow.solve_time``) and
   the CPU used by the station and by the vehicles' process during the window.
 
-**Real time** means: every vehicle's setpoint rate >= 9.5 Hz and p95 lateness < 50 ms.
+**Real time** means: every vehicle's setpoint rate >= 9.5 Hz and p95 lateness < 50 ms, and no
+vehicle declared lost (the station flies on without a vehicle whose heartbeats stop for
+``lost_after``; at a high load that can be heartbeats dropped by the station's own socket).
 
 Each N runs twice, idle and with ``load`` busy-looping processes
 (:func:`gcs.bench.rhc_bench.busy_processes`) competing for the CPU for the whole run, one after
@@ -293,19 +295,21 @@ class LinkCase:
     load_average: float = math.nan
     """The machine's 1-minute load average when the case started."""
     vehicles_pid: int | None = None
+    lost: list[int] = field(default_factory=list)
+    """Vehicles the station declared lost (no heartbeat for ``lost_after``) and flew on without."""
     failure: str | None = None
 
     @property
     def real_time(self) -> bool:
         m = self.metrics
-        return self.failure is None and m is not None and real_time(m.rate_min, m.late_p95)
+        return self.failure is None and not self.lost and m is not None and real_time(m.rate_min, m.late_p95)
 
     @property
     def stream_keeps_up(self) -> bool:
         """The 10 Hz stream kept its schedule between plans: every vehicle >= :data:`RATE_OK` Hz
         and the lateness p95 without each horizon's plan gap under :data:`LATE_OK`."""
         m = self.metrics
-        return self.failure is None and m is not None and real_time(m.rate_min, m.between_p95)
+        return self.failure is None and not self.lost and m is not None and real_time(m.rate_min, m.between_p95)
 
     @property
     def plan_median(self) -> float:
@@ -338,7 +342,7 @@ class LinkCase:
             "vehicle_clock": round(m.vehicle_clock, 4) if m and math.isfinite(m.vehicle_clock) else "",
             "station_cpu_pct": pct(self.station_cpu), "vehicles_cpu_pct": pct(self.vehicles_cpu),
             "window_s": round(m.window, 3) if m else "", "load_average": round(self.load_average, 2),
-            "failure": self.failure or "", "folder": str(self.folder),
+            "lost_vehicles": " ".join(map(str, self.lost)), "failure": self.failure or "", "folder": str(self.folder),
         }
 
 
@@ -420,6 +424,7 @@ def run_link_case(n: int, folder: Path, *, load: int = 0, duration: float = DEFA
     out = station.outcome
     case.horizons = len(out.rows)
     case.plans_refused = out.plans_refused
+    case.lost = sorted({s for _, s in out.losses})
     case.plan_times = [r.solve_time for r in out.rows if r.solve_time > 0]
     if window is not None:
         try:
@@ -554,6 +559,8 @@ def _verdict(c: LinkCase) -> str:
         return f"no ({_short(c.failure or '')})"
     if c.real_time:
         return "yes"
+    if c.lost:
+        return f"no: {len(c.lost)} lost"
     if m.rate_min < RATE_OK:
         return f"no: {m.rate_min:.2f} Hz"
     return "no: plan gaps" if c.stream_keeps_up else "no: late"
