@@ -19,6 +19,16 @@ QGroundControl or MAVProxy can follow the same flight.
 Every frame in and out can be written to a :class:`~mavlink_bridge.tlog.TlogWriter` as it
 happens, stamped by the link's ``clock`` (wall time by default; a simulation that runs faster
 than real time passes its own clock).
+
+Hostile or broken input is counted in :attr:`Link.stats`, never raised, and never changes the
+routing: ``bad`` (stretches of bytes that are no frame of the dialect: not MAVLink, a bad CRC, a
+bad length), ``truncated`` (a UDP datagram that ends inside a frame; the partial frame is
+dropped with the datagram, so it cannot swallow the next datagram's frames), ``unknown`` (well
+framed messages of ids the dialect does not know; by id in :attr:`Link.unknown_ids`; they carry
+no CRC this codec can check, so they neither count as heard nor route). Every good message is
+counted by its sender in :attr:`Link.sources`, which is where systems that are not expected
+show up. One :meth:`Link.recv` reads at most ``max_datagrams`` datagrams, so a flood cannot keep
+the caller from its own schedule (the kernel drops what the socket's buffer cannot hold).
 """
 
 from __future__ import annotations
@@ -30,11 +40,13 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from .dialect import GCS_COMPONENT_ID, GCS_SYSTEM_ID, new_codec
+from .dialect import GCS_COMPONENT_ID, GCS_SYSTEM_ID, MAV, new_codec
 from .tlog import TlogWriter
 
 Address = tuple[str, int]
 KINDS = ("udpin", "udpout", "tcp")
+MAX_DATAGRAMS = 256
+"""Datagrams one :meth:`Link.recv` reads at most (about 5 ms of decoding)."""
 RECEIVE_BUFFER = 4 * 1024 * 1024
 """Bytes of socket receive buffer asked for (the OS may cap it: net.core.rmem_max)."""
 
@@ -86,6 +98,10 @@ class Link:
         self.peers: dict[int, Address] = {}
         """system id -> address it was last heard from."""
         self.stats: Counter[str] = Counter()
+        self.sources: Counter[int] = Counter()
+        """Good messages received, by sender's system id."""
+        self.unknown_ids: Counter[int] = Counter()
+        """Frames of message ids the dialect does not know, by id."""
         self.remote: Address | None = None
         if self.url.kind == "tcp":
             self.sock = socket.create_connection((self.url.host, self.url.port), timeout=5.0)
@@ -126,18 +142,20 @@ class Link:
         return self.sock.fileno()
 
     # ----------------------------------------------------------------- receive
-    def recv(self, timeout: float = 0.0) -> list[Any]:
-        """Every message that arrives within ``timeout`` seconds (at least one poll), in order.
+    def recv(self, timeout: float = 0.0, max_datagrams: int = MAX_DATAGRAMS) -> list[Any]:
+        """The messages that arrive within ``timeout`` seconds (at least one poll), in order,
+        from at most ``max_datagrams`` datagrams (the rest wait for the next call).
 
         Bad bytes are counted (``stats['bad']``), never raised; each good message records the
-        address its system was heard from.
+        address its system was heard from. Frames of unknown message ids are returned as
+        pymavlink's ``UNKNOWN_<id>`` but neither route nor count in ``messages_in``.
         """
         out: list[Any] = []
         if timeout > 0:
             ready, _, _ = select.select([self.sock], [], [], timeout)
             if not ready:
                 return out
-        while True:
+        for _ in range(max(1, int(max_datagrams))):
             try:
                 if self.url.kind == "tcp":
                     data, addr = self.sock.recv(65536), self.remote
@@ -161,15 +179,27 @@ class Link:
             msgs = self.codec.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some malformed input even when robust
             self.stats["bad"] += 1
+            self._drop_partial()
             return []
+        if self.url.kind != "tcp" and self.codec.buf_len():
+            self.stats["truncated"] += 1  # a datagram is whole: its cut frame never continues
+            self._drop_partial()
         good = []
         now = self.clock()
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.stats["bad"] += 1
                 continue
+            if m.get_msgId() == MAV.MAVLINK_MSG_ID_UNKNOWN:
+                self.stats["unknown"] += 1
+                self.unknown_ids[_frame_msgid(m.get_msgbuf())] += 1
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf(), now)
+                good.append(m)
+                continue
             self.stats["messages_in"] += 1
             src = m.get_srcSystem()
+            self.sources[src] += 1
             if self.url.kind != "tcp":
                 if self.remote is None or addr != self.remote:
                     self._extra.add(addr)
@@ -179,6 +209,12 @@ class Link:
                 self.tlog.write(m.get_msgbuf(), now)
             good.append(m)
         return good
+
+    def _drop_partial(self) -> None:
+        """Forget the bytes of a frame the codec is still waiting for (pymavlink keeps them)."""
+        codec = self.codec
+        codec.buf, codec.buf_index = bytearray(), 0
+        codec.expected_length = MAV.HEADER_LEN_V1 + 2
 
     # ----------------------------------------------------------------- send
     def send(self, msg: Any, target_system: int | None = None) -> int:
@@ -245,6 +281,13 @@ class Link:
         self.close()
 
 
+def _frame_msgid(buf: bytes | bytearray) -> int:
+    """Message id in a MAVLink 2 (0xFD) or 1 (0xFE) frame's header."""
+    if len(buf) >= 10 and buf[0] == 0xFD:
+        return buf[7] | buf[8] << 8 | buf[9] << 16
+    return buf[5] if len(buf) >= 6 else -1
+
+
 class LinkGroup:
     """Several links as one (a ground station with vehicles on different ports or TCP
     connections): :meth:`recv` merges them, :meth:`send` goes out on the link its target system
@@ -274,13 +317,28 @@ class LinkGroup:
             total.update(link.stats)
         return total
 
-    def recv(self, timeout: float = 0.0) -> list[Any]:
+    @property
+    def sources(self) -> Counter[int]:
+        total: Counter[int] = Counter()
+        for link in self.links:
+            total.update(link.sources)
+        return total
+
+    @property
+    def unknown_ids(self) -> Counter[int]:
+        total: Counter[int] = Counter()
+        for link in self.links:
+            total.update(link.unknown_ids)
+        return total
+
+    def recv(self, timeout: float = 0.0, max_datagrams: int = MAX_DATAGRAMS) -> list[Any]:
         if timeout > 0:
             select.select(self.links, [], [], timeout)
         out: list[Any] = []
         for link in self.links:
-            for m in link.recv(0.0):
-                self._route[m.get_srcSystem()] = link
+            for m in link.recv(0.0, max_datagrams):
+                if m.get_msgId() != MAV.MAVLINK_MSG_ID_UNKNOWN:
+                    self._route[m.get_srcSystem()] = link
                 out.append(m)
         return out
 

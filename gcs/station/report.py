@@ -29,10 +29,35 @@ def _finite(x: Any) -> Any:
     return x
 
 
-def report_dict(outcome: FlightOutcome, context: dict[str, Any], metrics: dict[str, Any] | None) -> dict[str, Any]:
+LINK_COUNTS = ("datagrams_in", "messages_in", "bad", "truncated", "unknown", "datagrams_out", "messages_out",
+               "send_errors", "unroutable", "refused", "closed", "forward_errors")
+"""The link's counters a report shows (``Link.stats``), in this order."""
+
+
+def link_report(link: Any, systems: list[int], ignored: dict[int, int] | None = None,
+                addressed: dict[int, dict[str, int]] | None = None) -> dict[str, Any]:
+    """What the link met: datagrams and messages in and out, bad bytes, cut frames, unknown
+    message ids (by id), systems outside the scenario (by id: every message the link decoded from
+    them, and the telemetry records the ground station ignored), send errors; ``addressed``:
+    what the .tlog shows the station sent to systems outside the scenario
+    (:func:`gcs.flight_log.addressed_outside`)."""
+    stats = getattr(link, "stats", {}) or {}
+    sources = getattr(link, "sources", {}) or {}
+    members = set(int(s) for s in systems)
+    out: dict[str, Any] = {k: int(stats.get(k, 0)) for k in LINK_COUNTS}
+    out["unknown_ids"] = {str(k): int(v) for k, v in sorted((getattr(link, "unknown_ids", {}) or {}).items())}
+    out["foreign_systems"] = {str(k): int(v) for k, v in sorted(sources.items()) if int(k) not in members}
+    out["ignored_by_station"] = {str(k): int(v) for k, v in sorted((ignored or {}).items())}
+    out["sent_to_foreign"] = None if addressed is None else {str(k): dict(v) for k, v in addressed.items()}
+    return out
+
+
+def report_dict(outcome: FlightOutcome, context: dict[str, Any], metrics: dict[str, Any] | None,
+                link: dict[str, Any] | None = None, audit: dict[str, Any] | None = None) -> dict[str, Any]:
     out: dict[str, Any] = dict(context)
     out.update({
-        "ok": outcome.ok and (metrics is None or not metrics.get("breaches")),
+        "ok": outcome.ok and (metrics is None or not metrics.get("breaches")) and (audit is None or bool(audit.get("ok")))
+              and not (link or {}).get("sent_to_foreign"),
         "reached": outcome.reached,
         "failure": outcome.failure,
         "time_to_formation_s": outcome.time_to_formation,
@@ -49,15 +74,20 @@ def report_dict(outcome: FlightOutcome, context: dict[str, Any], metrics: dict[s
         "assignment_slots_1based": None if outcome.assignment is None else [int(s) + 1 for s in outcome.assignment],
         "events": [{"t": round(t, 3), "text": text} for t, text in outcome.events],
         "from_tlog": metrics,
+        "setpoint_audit": audit,
+        "link": link,
         "versions": versions(),
     })
     return out
 
 
 def write_report(folder: Path, outcome: FlightOutcome, context: dict[str, Any],
-                 metrics: dict[str, Any] | None) -> dict[str, Any]:
-    """``report.json`` and ``report.md`` in ``folder``; returns the report's dict."""
-    data = report_dict(outcome, context, metrics)
+                 metrics: dict[str, Any] | None, link: dict[str, Any] | None = None,
+                 audit: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``report.json`` and ``report.md`` in ``folder``; returns the report's dict. ``link``:
+    :func:`link_report`; ``audit``: :meth:`gcs.flight_log.SetpointAudit.to_dict` (a violation
+    makes the verdict FAILED)."""
+    data = report_dict(outcome, context, metrics, link, audit)
     _atomic_write(folder / "report.json", lambda fh: fh.write(json.dumps(data, indent=1, default=_json_default) + "\n"))
     _atomic_write(folder / "report.md", lambda fh: fh.write(report_markdown(data)))
     return data
@@ -94,6 +124,10 @@ def report_markdown(d: dict[str, Any]) -> str:
         f"- horizons: {d['horizons']}, plans refused by the safety check: {d['plans_refused']}",
         f"- vehicles lost: {_when(d['vehicles_lost'])}; joined late: {_when(d['vehicles_joined'])}",
         f"- setpoints sent per vehicle: {d['setpoints_sent']}",
+    ]
+    lines += _audit_markdown(d.get("setpoint_audit"))
+    lines += _link_markdown(d.get("link"))
+    lines += [
         "",
         "## Events",
         "",
@@ -108,3 +142,42 @@ def _when(entries: list[dict[str, Any]]) -> str:
 
 def _fmt(x: Any) -> str:
     return "n/a" if x is None else f"{x:.3f}"
+
+
+def _audit_markdown(a: dict[str, Any] | None) -> list[str]:
+    if not a:
+        return []
+    if a["ok"]:
+        fence = "no geofence to check" if a.get("state_bounds") is None else "inside the geofence (state_bounds)"
+        text = (f"- setpoint audit (.tlog): all {a['checked']} setpoints finite, addressed to a vehicle of the "
+                f"scenario, within the input bounds, {fence}")
+        if a.get("geofence_unchecked"):
+            text += f"; {a['geofence_unchecked']} not judged against the geofence"
+        return [text]
+    broken = ", ".join(f"{n} {k}" for k, n in a["violations"].items() if n)
+    lines = [f"- SETPOINT AUDIT FAILED (.tlog): {broken} of {a['checked']} setpoints"]
+    lines += [f"  - {v['t']:.2f} s {v['message']} {v['sender']} → {v['target']}: {v['kind']}: {v['reason']}"
+              for v in a.get("examples", [])[:10]]
+    return lines
+
+
+def _link_markdown(k: dict[str, Any] | None) -> list[str]:
+    if not k:
+        return []
+    lines = ["", "## Link", "",
+             f"- in: {k['datagrams_in']} datagrams, {k['messages_in']} messages; out: {k['datagrams_out']} datagrams, "
+             f"{k['messages_out']} messages",
+             f"- bad input: {k['bad']} stretch(es) of bad bytes (not MAVLink, bad CRC or length), "
+             f"{k['truncated']} datagram(s) ending inside a frame, {k['unknown']} frame(s) of unknown message ids"
+             + (f" (by id: {k['unknown_ids']})" if k.get("unknown_ids") else "")]
+    foreign = k.get("foreign_systems") or {}
+    sent = k.get("sent_to_foreign")
+    heard = ", ".join(f"{s} ({n} messages)" for s, n in foreign.items()) or "none"
+    lines.append(f"- systems outside the scenario heard: {heard}" + (": ignored" if foreign else ""))
+    if sent:
+        lines.append("- MESSAGES SENT TO SYSTEMS OUTSIDE THE SCENARIO (.tlog): "
+                     + "; ".join(f"{s}: {dict(v)}" for s, v in sent.items()))
+    elif sent is not None:
+        lines.append("- messages sent to systems outside the scenario (.tlog): none")
+    lines.append(f"- send errors: {k['send_errors']}, unroutable: {k['unroutable']}, refused: {k['refused']}")
+    return lines
