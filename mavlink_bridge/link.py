@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
 from .dialect import GCS_COMPONENT_ID, GCS_SYSTEM_ID, MAV, new_codec
+from .signing import SigningConfig
 from .tlog import TlogWriter
 
 Address = tuple[str, int]
@@ -90,9 +91,12 @@ class Link:
         tlog: TlogWriter | None = None,
         clock: Callable[[], float] = time.time,
         forward: str | None = None,
+        signing: SigningConfig | None = None,
     ) -> None:
         self.url = url if isinstance(url, LinkURL) else parse_url(url)
         self.codec = new_codec(system, component)
+        if signing is not None:  # sign what is sent, refuse what is not signed (mavlink_bridge.signing)
+            signing.apply(self.codec)
         self.tlog = tlog
         self.clock = clock
         self.peers: dict[int, Address] = {}
