@@ -266,6 +266,11 @@ class GroundStation:
         self._velocity = {s: np.zeros(3) for s in self._flying_now()}
         self._stream_setpoints()
 
+    def stop_streaming(self) -> None:
+        """Send no more setpoints (the vehicles hover on their guided timeout, or fly the mode
+        they were given, e.g. LAND)."""
+        self._velocity = {}
+
     # ------------------------------------------------------------------ phases
     def discover(self) -> None:
         """Wait for the scenario's vehicles (all, or ``min_vehicles`` of them), ask for their
