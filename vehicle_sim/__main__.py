@@ -1,7 +1,13 @@
 """``python -m vehicle_sim``: run N simulated ArduPilot Copters until SIGINT/SIGTERM.
 
 Prints one line per vehicle (``vehicle SYSID udp 127.0.0.1:LOCALPORT -> HOST:PORT home LAT LON ALT``),
-then ``ready``; bad arguments print one ``error:`` line and exit 2.
+then ``ready``; bad arguments print one ``error:`` line and exit 2. At exit, one line per vehicle
+that refused or ignored anything: ``input SYSID: N datagrams, M messages; refused: reason n, ...``.
+
+MAVLink 2 signing: the key comes from ``--signing-key-file F`` or the environment variable
+``FORMATION_SIGNING_KEY`` (a passphrase, as MAVProxy's ``signing key``, or 64 hex digits), never
+from the command line; with a key the vehicles sign what they send, and ``--require-signing``
+makes them refuse unsigned and wrongly signed input as ArduPilot does.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import sys
 import threading
 
 from mavlink_bridge.frames import SITL_HOME
+from mavlink_bridge.signing import SIGNING_KEY_ENV, SigningConfig, load_secret
 
 from .fleet import DEFAULT_ARM_DELAY, SimulatedFleet
 from .homes import homes_on_line, load_homes
@@ -70,7 +77,36 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gcs-failsafe", choices=sorted(GCS_FAILSAFE_ACTIONS), default="continue",
                     help="what a vehicle does when the ground station's heartbeat stops for FS_GCS_TIMEOUT "
                          "(5 s): land, rtl or continue (FS_GCS_ENABLE 5, 1, 0; default continue as ArduPilot)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="set an ArduPilot parameter on every vehicle (repeatable), e.g. FENCE_ENABLE=1 or SYSID_ENFORCE=1")
+    ap.add_argument("--signing-key-file", default=None, metavar="F",
+                    help=f"MAVLink 2 signing key: a file (mode 600) holding a passphrase or 64 hex digits; "
+                         f"default: the {SIGNING_KEY_ENV} environment variable, if set")
+    ap.add_argument("--require-signing", action="store_true",
+                    help="refuse unsigned and wrongly signed input (RADIO_STATUS excepted, as ArduPilot); needs a key")
     return ap
+
+
+def _params(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip().upper()] = float(value)
+        except ValueError:
+            raise _UsageError(f"--param must be NAME=VALUE with a number, got {item!r}") from None
+    return out
+
+
+def _signing(key_file: str | None, require: bool) -> SigningConfig | None:
+    secret = load_secret(key_file)
+    if secret is None:
+        if require:
+            raise _UsageError(f"--require-signing needs a key: --signing-key-file F or {SIGNING_KEY_ENV}")
+        return None
+    return SigningConfig(secret, require=require)
 
 
 def make_fleet(argv: list[str] | None = None) -> SimulatedFleet:
@@ -96,7 +132,19 @@ def make_fleet(argv: list[str] | None = None) -> SimulatedFleet:
         raise _UsageError(f"--noise must be >= 0 metres, got {a.noise}")
     return SimulatedFleet(homes, sysid_base=a.sysid_base, out=_host_port(a.out), out_port_step=a.out_port_step,
                           speedup=a.speedup, arm_delay=a.arm_delay, seed=a.seed, wind=_floats(a.wind, 3, "--wind"),
-                          noise=a.noise, gcs_failsafe=a.gcs_failsafe)
+                          noise=a.noise, gcs_failsafe=a.gcs_failsafe, params=_params(a.param) or None,
+                          signing=_signing(a.signing_key_file, a.require_signing))
+
+
+def input_report(fleet: SimulatedFleet) -> list[str]:
+    """One line per vehicle that refused or ignored anything it received."""
+    lines = []
+    for v, counts in zip(fleet.vehicles, fleet.input_counts()):
+        refused = {k: n for k, n in sorted(counts.items()) if k not in ("datagrams", "messages") and n}
+        if refused:
+            lines.append(f"input {v.sysid}: {counts.get('datagrams', 0)} datagrams, {counts.get('messages', 0)} messages; "
+                         "refused: " + ", ".join(f"{k} {n}" for k, n in refused.items()))
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,6 +176,11 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
     finally:
         fleet.stop()
+        for line in input_report(fleet):
+            print(line)
+        for line in fleet.handler_errors:
+            print(f"error: a received message raised: {line}", file=sys.stderr)
+        sys.stdout.flush()
     return 0
 
 

@@ -21,12 +21,27 @@ SITL does on the wire (/work/shared/sitl-reference):
 * The GCS failsafe (FS_GCS_ENABLE, FS_GCS_TIMEOUT, FS_OPTIONS) starts only once a heartbeat from
   SYSID_MYGCS was seen; disarmed it only announces itself, landed it disarms, flying it lands
   (after a 4 s pause) or returns, as events.cpp does.
+* The geofence (FENCE_ENABLE, FENCE_TYPE: max altitude and circle, FENCE_ALT_MAX, FENCE_RADIUS,
+  FENCE_ACTION), as AC_Fence and fence.cpp: a breach while armed disarms a landed vehicle,
+  otherwise RTL (or LAND, or BRAKE, per FENCE_ACTION; LAND when more than 100 m out), with a
+  backup fence 20 m further; a guided position target outside the fence is refused.
+
+Bad input never raises and never moves the vehicle: what it refuses or ignores is counted in
+:attr:`Autopilot.counts` by reason. Where ArduPilot checks a value (a velocity above 1000 m/s or
+NaN, a quaternion of the wrong length, a frame, a type_mask) the simulator does the same; where a
+NaN or infinity would reach ArduPilot's float-to-integer casts or its controllers unchecked
+(undefined behaviour in C++), it refuses the input as ArduPilot refuses a bad velocity: a
+setpoint stops guided mode where it is (``mode_guided.init(true)``), a command is answered
+MAV_RESULT_DENIED. A NaN that ArduPilot's ``constrain_float`` meets (SET_ATTITUDE_TARGET thrust)
+becomes the middle of its range and raises the ``constraining_nan`` internal error (0x400), which
+makes the heartbeat's system_status CRITICAL and refuses arming, as on ArduPilot.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from typing import Any, Callable
 
 import numpy as np
@@ -59,6 +74,16 @@ LAND_PAUSE_S = 4.0          # LAND_WITH_DELAY_MS: a failsafe LAND waits before d
 BRAKE_DECEL = 7.5           # BRAKE_MODE_DECEL_RATE, m/s^2
 RTL_ABS_MIN_CLIMB = 2.5     # m
 PREARM_DISPLAY_S = 30.0
+INTERNAL_ERROR_CONSTRAINING_NAN = 0x400   # AP_InternalError::error_t::constraining_nan
+FENCE_ALT_MAX, FENCE_CIRCLE = 1, 2        # AC_FENCE_TYPE_* (polygon and floor are not modelled)
+FENCE_NAMES = {FENCE_ALT_MAX: "Max Alt", FENCE_CIRCLE: "Circle"}
+FENCE_BACKUP_DISTANCE = 20.0              # AC_FENCE_ALT_MAX_BACKUP_DISTANCE, ..._CIRCLE_RADIUS_BACKUP_DISTANCE
+FENCE_GIVE_UP_DISTANCE = 100.0            # AC_FENCE_GIVE_UP_DISTANCE: further out, land where you are
+FENCE_REPORT_ONLY, FENCE_ALWAYS_LAND, FENCE_BRAKE = 0, 2, 4
+RESULT_COUNTS = {MAV.MAV_RESULT_DENIED: "command_denied", MAV.MAV_RESULT_FAILED: "command_failed",
+                 MAV.MAV_RESULT_UNSUPPORTED: "command_unsupported",
+                 MAV.MAV_RESULT_TEMPORARILY_REJECTED: "command_temporarily_rejected"}
+UNSIGNED_OK = ("RADIO", "RADIO_STATUS")  # GCS_MAVLINK::accept_packet lets these through SYSID_ENFORCE
 Send = Callable[[Any, "int | None"], None]
 
 
@@ -124,6 +149,13 @@ class Autopilot:
         self._param_queue: list[int] = []
         self.events: list[tuple[float, int, str]] = []
         """Every STATUSTEXT sent: (sim time, severity, text)."""
+        self.counts: Counter[str] = Counter()
+        """Messages and setpoints refused or ignored, commands not accepted, by reason."""
+        self.internal_errors = 0
+        """AP_InternalError bits raised (0x400: a NaN met constrain_float)."""
+        self.fence_breaches = 0
+        self.fence_breach_count = 0
+        self._fence_backup = {FENCE_ALT_MAX: 0.0, FENCE_CIRCLE: 0.0}
         self.telemetry = Telemetry(self)
         self.apply_params()
         ctl.set_idle(index)
@@ -159,6 +191,8 @@ class Autopilot:
         self._send(MAV.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0), None)
 
     def _ack(self, command: int, result: int, msg: Any) -> None:
+        if result in RESULT_COUNTS:
+            self.counts[RESULT_COUNTS[result]] += 1
         self._send(MAV.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
                    msg.get_srcSystem())
 
@@ -243,6 +277,8 @@ class Autopilot:
     # ================================================================== arming
     def _arming_failure(self, force: bool) -> str | None:
         """Why arming is refused (None: it may arm). Forcing skips all but the mandatory checks."""
+        if self.internal_errors:  # AP_Arming::system_checks, mandatory
+            return f"Internal errors 0x{self.internal_errors:x} l:0 constraining_nan"
         if not self.origin_set:
             return "AHRS: waiting for home"
         if self.mode in REQUIRES_POSITION and not self.ekf_ready:
@@ -392,21 +428,32 @@ class Autopilot:
         if req.use_yaw and req.yaw_relative:
             c.set_yaw(i, C.YAW_ANGLE, goal=c.att_tgt[i, 2] + req.yaw, slew=math.radians(self.p("ATC_SLEW_YAW") / 100))
         elif req.use_yaw and req.use_yaw_rate and req.yaw_rate != 0.0:
-            c.set_yaw(i, C.YAW_RATE, goal=req.yaw, rate=req.yaw_rate)
+            c.set_yaw(i, C.YAW_RATE, goal=req.yaw, rate=req.yaw_rate, slew=self._yaw_slew())
         elif req.use_yaw:
             c.set_yaw(i, C.YAW_ANGLE, goal=req.yaw, slew=math.inf)
         elif req.use_yaw_rate:
-            c.set_yaw(i, C.YAW_RATE, rate=req.yaw_rate)
+            c.set_yaw(i, C.YAW_RATE, rate=req.yaw_rate, slew=self._yaw_slew())
         else:
             c.set_yaw(i, self._default_yaw())
+
+    def _yaw_slew(self) -> float:
+        """ATC_SLEW_YAW in rad/s: the fastest heading change asked of the attitude controller."""
+        return math.radians(max(self.p("ATC_SLEW_YAW"), 500.0) / 100.0)
 
     def guided_request(self, req: GuidedRequest) -> None:
         """A decoded SET_POSITION_TARGET_* / SET_ATTITUDE_TARGET, already known to be for GUIDED."""
         if req.kind == STOP:
+            self.counts["setpoint_refused"] += 1
             self._guided_stop()
             return
+        if req.constrained_nan:
+            self.internal_errors |= INTERNAL_ERROR_CONSTRAINING_NAN
+            self.counts["setpoint_nan_constrained"] += 1
         if req.kind == ANGLE:
             self._guided_angle(req)
+            return
+        if req.kind in (POS, POSVELACCEL) and not self.within_fence(req.pos):
+            self.counts["setpoint_outside_fence"] += 1  # set_destination() returns false: target kept
             return
         new_sub = req.kind != self.g_sub
         self.g_sub = req.kind
@@ -538,6 +585,67 @@ class Autopilot:
         approach = math.sqrt(2 * acc * (err - lin / 2)) if err > lin else err * kp
         return min(high, land_speed + approach)
 
+    # ================================================================== geofence
+    def _fence_types(self) -> int:
+        """The fences in force: FENCE_TYPE's max altitude and circle, once enabled and home is set."""
+        if not int(self.p("FENCE_ENABLE")) or self.home is None:
+            return 0
+        return int(self.p("FENCE_TYPE")) & (FENCE_ALT_MAX | FENCE_CIRCLE)
+
+    def within_fence(self, ned: np.ndarray) -> bool:
+        """AC_Fence::check_destination_within_fence: not above FENCE_ALT_MAX (above home), not
+        further than FENCE_RADIUS from home."""
+        types = self._fence_types()
+        if types & FENCE_ALT_MAX and self.home_ned[2] - ned[2] > self.p("FENCE_ALT_MAX"):
+            return False
+        if types & FENCE_CIRCLE and math.hypot(ned[0] - self.home_ned[0], ned[1] - self.home_ned[1]) > self.p("FENCE_RADIUS"):
+            return False
+        return True
+
+    def _fence_check(self) -> None:
+        """AC_Fence::check and Copter::fence_check: new breaches (a backup fence 20 m further out
+        breaches again), then the FENCE_ACTION while armed."""
+        types = self._fence_types()
+        self.fence_breaches &= types
+        if not types:
+            return
+        pos = self.position
+        where = {FENCE_ALT_MAX: (self.altitude_above_home(), self.p("FENCE_ALT_MAX")),
+                 FENCE_CIRCLE: (math.hypot(pos[0] - self.home_ned[0], pos[1] - self.home_ned[1]), self.p("FENCE_RADIUS"))}
+        new, distance = 0, 0.0
+        for kind, (value, limit) in where.items():
+            if not types & kind:
+                continue
+            if value >= limit:
+                backup = self._fence_backup[kind]
+                if not self.fence_breaches & kind or (backup and value >= backup):
+                    new |= kind
+                    distance = max(distance, value - limit)
+                    self._fence_backup[kind] = value + FENCE_BACKUP_DISTANCE
+            elif self.fence_breaches & kind:
+                self.fence_breaches &= ~kind
+                self._fence_backup[kind] = 0.0
+        if not new:
+            return
+        self.fence_breaches |= new
+        self.fence_breach_count += 1
+        if not self.armed:
+            return
+        names = [FENCE_NAMES[k] for k in (FENCE_ALT_MAX, FENCE_CIRCLE) if new & k]
+        self.text(MAV.MAV_SEVERITY_NOTICE, " and ".join(names) + (" fences" if len(names) > 1 else " fence") + " breached")
+        action = int(self.p("FENCE_ACTION"))
+        if action == FENCE_REPORT_ONLY:
+            return
+        if self.land_complete:
+            self.disarm(gcs=False)
+        elif distance > FENCE_GIVE_UP_DISTANCE or action == FENCE_ALWAYS_LAND:
+            self.set_mode(LAND)
+        elif action == FENCE_BRAKE:
+            if not self.set_mode(BRAKE):
+                self.set_mode(LAND)
+        elif not self.set_mode(RTL):  # RTL and land (1), and SmartRTL (3, 5) this vehicle does not have
+            self.set_mode(LAND)
+
     # ================================================================== the 50 Hz loop
     def tick(self, now: float) -> None:
         """Timers, detectors and mode logic (ArduPilot's scheduler tasks), at simulated time ``now``."""
@@ -566,6 +674,7 @@ class Autopilot:
             elif self.mode == RTL:
                 self._rtl_run()
         self._land_detector(dt)
+        self._fence_check()
         if self.armed and self.land_complete and self.mode == LAND and self.spool_until is None:
             self.disarm(gcs=False)  # ModeLand::run: landed at ground idle disarms
         self._auto_disarm()
@@ -677,19 +786,30 @@ class Autopilot:
 
     # ================================================================== incoming messages
     def handle(self, msg: Any, now: float) -> None:
-        """A message from the link, at simulated time ``now``."""
-        target = getattr(msg, "target_system", None)
-        if target is not None and target not in (0, self.sysid):
+        """A message from the link, at simulated time ``now``: routed, filtered and handled as
+        GCS_MAVLINK::packetReceived does (what is not for this vehicle or not accepted is counted)."""
+        kind = msg.get_type()
+        if msg.get_msgId() == MAV.MAVLINK_MSG_ID_UNKNOWN:
+            self.counts["unknown_message"] += 1
             return
+        target = getattr(msg, "target_system", None)
         comp = getattr(msg, "target_component", None)
-        if comp is not None and comp not in (0, MAV.MAV_COMP_ID_AUTOPILOT1):
+        if (target is not None and target not in (0, self.sysid)) or \
+                (comp is not None and comp not in (0, MAV.MAV_COMP_ID_AUTOPILOT1)):
+            self.counts["for_another_system"] += 1
+            return
+        src = msg.get_srcSystem()
+        if int(self.p("SYSID_ENFORCE")) and src not in (self.sysid, int(self.p("SYSID_MYGCS"))) \
+                and kind not in UNSIGNED_OK:
+            self.counts["foreign_system"] += 1  # accept_packet(): SYSID_ENFORCE takes only SYSID_MYGCS
             return
         self.now = now
         self.heard_from_gcs = True
-        kind = msg.get_type()
         handler = getattr(self, "_on_" + kind, None)
-        if handler is not None:
-            handler(msg)
+        if handler is None:
+            self.counts["not_handled"] += 1
+            return
+        handler(msg)
 
     def _on_HEARTBEAT(self, msg: Any) -> None:
         if msg.get_srcSystem() == int(self.p("SYSID_MYGCS")):
@@ -739,13 +859,19 @@ class Autopilot:
     def _on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any) -> None:
         if self.mode == GUIDED:
             self.guided_request(decode_local_ned(msg, self.position.copy(), self.heading))
+        else:
+            self.counts["setpoint_not_guided"] += 1
 
     def _on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: Any) -> None:
         if self.mode == GUIDED:
             self.guided_request(decode_global_int(msg, self.origin, self.home_altitude))
+        else:
+            self.counts["setpoint_not_guided"] += 1
 
     def _on_SET_ATTITUDE_TARGET(self, msg: Any) -> None:
-        if self.mode == GUIDED:
+        if self.mode != GUIDED:
+            self.counts["setpoint_not_guided"] += 1
+        else:
             thrust = bool(int(self.p("GUID_OPTIONS")) & GUID_OPTION_THRUST_AS_THRUST)
             self.guided_request(decode_attitude_target(msg, self.p("WPNAV_SPEED_UP") / 100,
                                                        self.p("WPNAV_SPEED_DN") / 100, thrust))
@@ -782,23 +908,32 @@ class Autopilot:
             if p[0] == 0.0:
                 return R.MAV_RESULT_ACCEPTED if self.disarm(force=p[1] == FORCE_DISARM) else R.MAV_RESULT_FAILED
             return R.MAV_RESULT_UNSUPPORTED
-        if cmd == R.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(int(p[0]), int(p[1]))
+        if cmd == R.MAV_CMD_DO_SET_MODE:  # (uint8_t)param1, (uint32_t)param2 in ArduPilot
+            base, custom = _integer(p[0], 0, 0xFF), _integer(p[1], 0, 0xFFFFFFFF)
+            if base is None or custom is None:
+                return R.MAV_RESULT_DENIED
+            return self._set_mode_common(base, custom)
         if cmd == R.MAV_CMD_NAV_TAKEOFF:
             if frame not in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                return R.MAV_RESULT_DENIED
+            if _centimetres(p[6]) is None:  # NaN, infinite or beyond ArduPilot's int32 centimetres
                 return R.MAV_RESULT_DENIED
             return R.MAV_RESULT_ACCEPTED if self.do_user_takeoff(float(p[6])) else R.MAV_RESULT_FAILED
         if cmd in (R.MAV_CMD_NAV_LAND, R.MAV_CMD_NAV_RETURN_TO_LAUNCH, R.MAV_CMD_NAV_LOITER_UNLIM):
             mode = {R.MAV_CMD_NAV_LAND: LAND, R.MAV_CMD_NAV_RETURN_TO_LAUNCH: RTL, R.MAV_CMD_NAV_LOITER_UNLIM: LOITER}[cmd]
             return R.MAV_RESULT_ACCEPTED if self.set_mode(mode) else R.MAV_RESULT_FAILED
-        if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self.telemetry.set_interval(int(p[0]), int(p[1]))
-        if cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
-            self._send(MAV.MAVLink_message_interval_message(int(p[0]), self.telemetry.get_interval_us(int(p[0]))),
-                       msg.get_srcSystem())
-            return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_REQUEST_MESSAGE:
-            return R.MAV_RESULT_ACCEPTED if self.telemetry.send_now(int(p[0]), requested=True) else R.MAV_RESULT_FAILED
+        if cmd in (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_CMD_GET_MESSAGE_INTERVAL, R.MAV_CMD_REQUEST_MESSAGE):
+            msg_id = _integer(p[0], 0, 0xFFFFFF)
+            interval = _integer(p[1], -0x80000000, 0x7FFFFFFF)
+            if msg_id is None or (cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL and interval is None):
+                return R.MAV_RESULT_DENIED
+            if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
+                return self.telemetry.set_interval(msg_id, interval)
+            if cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
+                self._send(MAV.MAVLink_message_interval_message(msg_id, self.telemetry.get_interval_us(msg_id)),
+                           msg.get_srcSystem())
+                return R.MAV_RESULT_ACCEPTED
+            return R.MAV_RESULT_ACCEPTED if self.telemetry.send_now(msg_id, requested=True) else R.MAV_RESULT_FAILED
         if cmd == R.MAV_CMD_GET_HOME_POSITION:
             if self.home is None:
                 return R.MAV_RESULT_FAILED
@@ -811,7 +946,10 @@ class Autopilot:
             self.telemetry.send_now(R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             return R.MAV_RESULT_ACCEPTED
         if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
-            return self._change_speed(int(p[0]), float(p[1]))
+            speed_type = _integer(p[0], 0, 0xFF)
+            if speed_type is None or not math.isfinite(p[1]):
+                return R.MAV_RESULT_DENIED
+            return self._change_speed(speed_type, float(p[1]))
         if cmd == R.MAV_CMD_CONDITION_YAW:
             return self._condition_yaw(p)
         if cmd == R.MAV_CMD_DO_REPOSITION:
@@ -848,7 +986,10 @@ class Autopilot:
 
     def _reposition(self, p: list[float], frame: int, is_int: bool) -> int:
         """MAV_CMD_DO_REPOSITION: fly to a location in GUIDED (param2 bit 0 allows the mode change)."""
-        change_mode = int(p[1]) & MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+        flags = _integer(p[1], -0x80000000, 0x7FFFFFFF)
+        if flags is None or _centimetres(p[6]) is None:
+            return MAV.MAV_RESULT_DENIED
+        change_mode = flags & MAV.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
         if self.mode != GUIDED and not change_mode:
             return MAV.MAV_RESULT_DENIED
         lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if is_int else (p[4], p[5])
@@ -860,9 +1001,12 @@ class Autopilot:
             alt = self.home_altitude + float(p[6])
         else:
             return MAV.MAV_RESULT_DENIED
+        target = geodetic_offset_ned(lat, lon, alt, *self.origin)
+        if not self.within_fence(target):
+            return MAV.MAV_RESULT_FAILED  # ModeGuided::set_destination refuses it: a NAK
         if self.mode != GUIDED and not self.set_mode(GUIDED):
             return MAV.MAV_RESULT_FAILED
-        self.guided_request(GuidedRequest(POS, pos=geodetic_offset_ned(lat, lon, alt, *self.origin)))
+        self.guided_request(GuidedRequest(POS, pos=target))
         return MAV.MAV_RESULT_ACCEPTED
 
     # ================================================================== what telemetry reports
@@ -876,7 +1020,7 @@ class Autopilot:
             base |= MAV.MAV_MODE_FLAG_GUIDED_ENABLED
         if self.armed:
             base |= MAV.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.failsafe_gcs:
+        if self.failsafe_gcs or self.internal_errors:  # GCS_MAVLINK::system_status
             status = MAV.MAV_STATE_CRITICAL
         elif self.land_complete:
             status = MAV.MAV_STATE_STANDBY
@@ -913,6 +1057,21 @@ class Autopilot:
         if self.g_sub == VELACCEL:
             return ign_p | ign_y, zero, self.g_vel, self.g_acc
         return ign_p | ign_v | ign_y, zero, zero, self.g_acc
+
+
+def _integer(value: float, low: int, high: int) -> int | None:
+    """A command parameter as ArduPilot's C cast reads it (truncated toward zero), or None when
+    it is NaN, infinite or outside ``low..high`` (where the cast is undefined)."""
+    value = float(value)
+    if not math.isfinite(value):
+        return None
+    number = int(value)
+    return number if low <= number <= high else None
+
+
+def _centimetres(metres: float) -> int | None:
+    """An altitude in metres as ArduPilot's int32 centimetres, or None when it does not fit."""
+    return _integer(float(metres) * 100.0 if math.isfinite(metres) else math.nan, -0x80000000, 0x7FFFFFFF)
 
 
 def _param_name(raw: Any) -> str:

@@ -220,9 +220,11 @@ class FleetControl:
         a_z = (da[:, 2] + self.kv_z * evz + self.i_z) * fv
         self.a_dem = np.column_stack([a_xy, a_z])
 
-        # ---- yaw goal: turn at a rate, or face the desired velocity when moving (> 5 % of max speed)
+        # ---- yaw goal: turn at a rate (at most the yaw slew, ATC_SLEW_YAW, as AC_AttitudeControl
+        # constrains a heading rate), or face the desired velocity when moving (> 5 % of max speed)
         rate_rows = self.yaw_mode == YAW_RATE
-        self.yaw_goal = wrap_pi(self.yaw_goal + self.yaw_rate_goal * (dt * rate_rows))
+        yaw_rate = _clip(self.yaw_rate_goal, -self.yaw_slew, self.yaw_slew)
+        self.yaw_goal = wrap_pi(self.yaw_goal + yaw_rate * (dt * rate_rows))
         moving = pva & (self.yaw_mode == YAW_TRAVEL) & (np.hypot(dv[:, 0], dv[:, 1]) > 0.05 * self.vmax_xy)
         self.yaw_goal = np.where(moving, np.arctan2(dv[:, 1], dv[:, 0]), self.yaw_goal)
 
@@ -249,8 +251,7 @@ class FleetControl:
         k = (1.0 / self.input_tc)[:, None]
         limits = np.column_stack([self.accel_rp_max, self.accel_rp_max, self.accel_y_max])
         rate = sqrt_controller(err, k, limits, dt)
-        slew = np.where(rate_rows, np.maximum(self.yaw_slew, np.abs(self.yaw_rate_goal)), self.yaw_slew)
-        slew = np.where(angle_rows, np.inf, slew)
+        slew = np.where(angle_rows, np.inf, self.yaw_slew)
         rate[:, 2] = _clip(rate[:, 2], -slew, slew)
         att = self.att_tgt + rate * dt
         att[:, 2] = wrap_pi(att[:, 2])

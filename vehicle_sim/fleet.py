@@ -7,6 +7,13 @@ the physics and onboard controllers at ``physics_rate`` Hz (one numpy step for t
 autopilot logic at 50 Hz, telemetry when due, and incoming datagrams as they arrive, all on the
 simulated clock (``speedup`` simulated seconds per wall second).
 
+With ``signing`` every vehicle signs what it sends and, if the config requires it, refuses
+unsigned and wrongly signed input (:mod:`mavlink_bridge.signing`). Nothing a socket receives can
+stop the loop: a message whose handling raises is dropped and counted (``handler_error``), and
+one receive reads a bounded number of datagrams, so a flood delays neither the physics nor the
+heartbeats. :meth:`SimulatedFleet.input_counts` tells, per vehicle, what was received and what
+was refused or ignored, by reason.
+
     with SimulatedFleet(homes_on_line(3), out=("127.0.0.1", 14550), speedup=5) as fleet:
         fleet.vehicles[0].sysid, fleet.vehicles[0].local_port
         fleet.positions   # (N, 3) true NED metres from each vehicle's own origin (its home)
@@ -18,24 +25,29 @@ import math
 import select
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
 from mavlink_bridge.link import Link
+from mavlink_bridge.signing import SigningConfig, signing_counts
 
 from .autopilot import Autopilot
 from .clock import SimClock
 from .control import FleetControl
 from .homes import Home, as_home
-from .params import GCS_FAILSAFE_ACTIONS
+from .params import GCS_FAILSAFE_ACTIONS, ParamStore
 from .physics import FleetPhysics
 
 DEFAULT_ARM_DELAY = 8.0
 """Simulated seconds before a vehicle can arm (SITL's EKF takes about 40; 8 keeps a user waiting less)."""
 AUTOPILOT_RATE = 50.0
 MAX_LAG = 1.0  # simulated seconds the loop may fall behind before it stops trying to catch up
+RECEIVE_BATCH = 64  # datagrams read from one vehicle's socket per receive (a flood waits in the kernel)
+LINK_COUNTS = ("bad", "truncated", "unknown")
+SIGNING_REFUSALS = ("unsigned", "bad_signature", "replay", "stale")
 
 
 @dataclass(frozen=True)
@@ -56,12 +68,14 @@ class SimulatedFleet:
     ``homes``: each vehicle's boot point and EKF origin, as :class:`~vehicle_sim.homes.Home`, homes-file
     mappings or ``(lat, lon, alt[, heading])``. Vehicle ``k`` sends to ``out`` port + ``k * out_port_step``.
     ``params`` overrides ArduPilot parameters of every vehicle (e.g. ``{"DISARM_DELAY": 0}``).
+    ``signing``: a :class:`~mavlink_bridge.signing.SigningConfig` every vehicle's link signs with.
     """
 
     def __init__(self, homes: Sequence[Home], *, sysid_base: int = 1, out: tuple[str, int] = ("127.0.0.1", 14550),
                  out_port_step: int = 0, speedup: float = 1.0, arm_delay: float = DEFAULT_ARM_DELAY, seed: int = 0,
                  wind: Sequence[float] = (0.0, 0.0, 0.0), noise: float = 0.0, gcs_failsafe: str = "continue",
-                 physics_rate: float = 100.0, params: dict[str, float] | None = None) -> None:
+                 physics_rate: float = 100.0, params: dict[str, float] | None = None,
+                 signing: SigningConfig | None = None) -> None:
         homes = [as_home(h) for h in homes]
         n = len(homes)
         if not 1 <= n <= 250:
@@ -93,6 +107,8 @@ class SimulatedFleet:
         self.ctl = FleetControl(self.phys)
         self._overrides = {"FS_GCS_ENABLE": GCS_FAILSAFE_ACTIONS[gcs_failsafe], "SIM_SPEEDUP": float(speedup),
                            **_wind_params(wind), **(params or {})}
+        ParamStore(self._overrides)  # an unknown parameter is a ValueError now, not when the fleet starts
+        self.signing = signing
         self.links: list[Link] = []
         self.autopilots: list[Autopilot] = []
         self.vehicles: list[VehicleInfo] = []
@@ -103,6 +119,8 @@ class SimulatedFleet:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        self.handler_errors: list[str] = []
+        """The first few exceptions a received message raised (each also counted as ``handler_error``)."""
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "SimulatedFleet":
@@ -115,7 +133,7 @@ class SimulatedFleet:
             for k, home in enumerate(self.homes):
                 sysid = self.sysid_base + k
                 out_port = port + k * self.out_port_step
-                link = Link(f"udpout:{host}:{out_port}", system=sysid, component=1)
+                link = Link(f"udpout:{host}:{out_port}", system=sysid, component=1, signing=self.signing)
                 self.links.append(link)
                 lhost, lport = link.local_address
                 self.vehicles.append(VehicleInfo(sysid, lhost, lport, host, out_port, home))
@@ -184,6 +202,22 @@ class SimulatedFleet:
         with self._lock:
             return self.phys.att.copy()
 
+    def input_counts(self) -> list[dict[str, int]]:
+        """Per vehicle (system-id order): datagrams and messages received, and what was refused or
+        ignored, by reason: at its socket (``bad``: not MAVLink, a bad CRC or length, or refused
+        for its signature; ``truncated``; ``unknown`` message ids), by signing (``unsigned``,
+        ``bad_signature``, ``replay``, ``stale``) and by its autopilot (:attr:`Autopilot.counts`)."""
+        out = []
+        with self._lock:
+            for link, ap in zip(self.links, self.autopilots):
+                counts: Counter[str] = Counter(datagrams=link.stats["datagrams_in"], messages=link.stats["messages_in"])
+                counts.update({k: link.stats[k] for k in LINK_COUNTS if link.stats[k]})
+                sig = signing_counts(link.codec)
+                counts.update({k: sig[k] for k in SIGNING_REFUSALS if sig[k]})
+                counts.update(ap.counts)
+                out.append(dict(counts))
+        return out
+
     def snapshot(self) -> dict[str, np.ndarray | float]:
         """Simulated time, true positions, velocities and attitudes, taken together."""
         with self._lock:
@@ -244,11 +278,17 @@ class SimulatedFleet:
             return
         for sock in ready:
             k = by_fd[sock.fileno()]
-            msgs = self.links[k].recv(0.0)
+            msgs = self.links[k].recv(0.0, RECEIVE_BATCH)
             if msgs:
                 with self._lock:
+                    ap = self.autopilots[k]
                     for msg in msgs:
-                        self.autopilots[k].handle(msg, self.t)
+                        try:
+                            ap.handle(msg, self.t)
+                        except Exception as exc:  # one bad message must not stop the fleet
+                            ap.counts["handler_error"] += 1
+                            if len(self.handler_errors) < 10:
+                                self.handler_errors.append(f"vehicle {ap.sysid} {msg.get_type()}: {exc!r}")
 
 
 def _wind_params(wind: tuple[float, float, float]) -> dict[str, float]:

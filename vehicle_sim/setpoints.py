@@ -8,6 +8,16 @@ ArduPilot a group of type_mask bits is "ignored" as soon as any bit of it is set
 with acceleration is refused, BODY frames rotate x/y by the current heading, the OFFSET and BODY
 frames add the current position, and a yaw in a BODY frame is relative to the current heading.
 Positions are NED metres from the vehicle's EKF origin.
+
+Out-of-range values: a velocity with a NaN or a component beyond 1000 m/s is refused
+(``sane_vel_or_acc_vector``), as is a quaternion not of unit length; ArduPilot passes a NaN or
+infinite position, altitude, acceleration, yaw, yaw rate or body rate on unchecked (its
+controllers' behaviour is then undefined), and here those are refused the same way (``stop``).
+Finite but huge values are ArduPilot's to accept: a far position target is flown to at
+WPNAV_SPEED, a yaw of 1e9 rad is wrapped, a yaw rate is slewed at ATC_SLEW_YAW. SET_ATTITUDE_TARGET's
+thrust is constrained to its range as ArduPilot's ``constrain_float`` does: a NaN becomes the middle
+of the range and marks the request (``constrained_nan``: ArduPilot's ``constraining_nan`` internal
+error).
 """
 
 from __future__ import annotations
@@ -52,6 +62,7 @@ class GuidedRequest:
     body_rates: np.ndarray = field(default_factory=lambda: np.zeros(3))
     climb_rate: float = 0.0     # m/s up (angle requests, thrust read as climb rate)
     thrust: float | None = None  # 0..1 when GUID_OPTIONS makes thrust a thrust
+    constrained_nan: bool = False  # a NaN was constrained to the middle of its range
 
 
 def _rotate_body_to_ne(x: float, y: float, yaw: float) -> tuple[float, float]:
@@ -63,6 +74,18 @@ def _sane(vec: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(vec)) and np.all(np.abs(vec) <= 1000.0))
 
 
+def _finite(*values) -> bool:
+    return all(v is None or bool(np.all(np.isfinite(v))) for v in values)
+
+
+def _constrain(value: float, low: float, high: float) -> tuple[float, bool]:
+    """ArduPilot's constrain_float: (value within low..high, True when it was a NaN)."""
+    value = float(value)
+    if math.isnan(value):
+        return (low + high) / 2.0, True
+    return min(max(value, low), high), False
+
+
 def _yaw_fields(msg, type_mask: int, relative: bool) -> dict:
     use_yaw = not type_mask & IGNORE_YAW
     use_rate = not type_mask & IGNORE_YAW_RATE
@@ -72,6 +95,8 @@ def _yaw_fields(msg, type_mask: int, relative: bool) -> dict:
 
 
 def _dispatch(pos, vel, acc, pos_ignore, vel_ignore, acc_ignore, yaw: dict) -> GuidedRequest:
+    if not _finite(pos, acc, yaw["yaw"], yaw["yaw_rate"]):
+        return GuidedRequest(STOP)  # undefined in ArduPilot: refused like a bad velocity
     if not pos_ignore and not vel_ignore:
         return GuidedRequest(POSVELACCEL, pos=pos, vel=vel, acc=acc, **yaw)
     if pos_ignore and not vel_ignore:
@@ -128,6 +153,8 @@ def decode_global_int(msg, origin: tuple[float, float, float], home_altitude: fl
         lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return GuidedRequest(STOP)
+        if not math.isfinite(msg.alt):
+            return GuidedRequest(STOP)
         if frame in GLOBAL_AMSL_FRAMES:
             alt = float(msg.alt)
         elif frame in GLOBAL_RELATIVE_FRAMES:
@@ -160,18 +187,21 @@ def decode_attitude_target(msg, speed_up: float, speed_down: float, thrust_as_th
     rates = np.zeros(3)
     if not any(rate_bits):
         rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float)
+        if not _finite(rates):
+            return GuidedRequest(STOP)
     elif not all(rate_bits):
         return GuidedRequest(STOP)
     if thrust_as_thrust:
-        return GuidedRequest(ANGLE, quat=quat, body_rates=rates, thrust=min(max(float(msg.thrust), -1.0), 1.0))
-    thrust = min(max(float(msg.thrust), 0.0), 1.0)
+        thrust, was_nan = _constrain(msg.thrust, -1.0, 1.0)
+        return GuidedRequest(ANGLE, quat=quat, body_rates=rates, thrust=thrust, constrained_nan=was_nan)
+    thrust, was_nan = _constrain(msg.thrust, 0.0, 1.0)
     if thrust == 0.5:
         climb = 0.0
     elif thrust > 0.5:
         climb = (thrust - 0.5) * 2.0 * speed_up
     else:
         climb = -(0.5 - thrust) * 2.0 * speed_down
-    return GuidedRequest(ANGLE, quat=quat, body_rates=rates, climb_rate=climb)
+    return GuidedRequest(ANGLE, quat=quat, body_rates=rates, climb_rate=climb, constrained_nan=was_nan)
 
 
 def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
