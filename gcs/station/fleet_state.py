@@ -2,11 +2,26 @@
 
 Positions come from GLOBAL_POSITION_INT (the one report that puts vehicles with different EKF
 origins in one frame), converted through the scenario's :class:`~mavlink_bridge.frames.Site`.
-A vehicle is *heard* while its heartbeats keep coming (``lost_after`` seconds without one: lost).
+
+The link may lose, delay, duplicate and reorder what the vehicles send, so:
+
+* a fix is kept only when its ``time_boot`` is newer than the last one kept (a late, repeated
+  or overtaken fix is counted in ``stale_fixes`` and ignored); a ``time_boot`` far behind the
+  last (:data:`REBOOT_GAP`) is a vehicle that rebooted, and starts afresh;
+* each fix is dated when the vehicle measured it, not when it arrived: the offset between the
+  station's clock and the vehicle's boot clock is the least ``receive time - time_boot`` over
+  the last :data:`OFFSET_WINDOW` seconds (the quickest delivery: a windowed minimum follows a
+  vehicle whose clock slips), and ``fix_time = time_boot + offset``; dead reckoning
+  (:meth:`VehicleState.position_at`) runs from that time;
+* a vehicle is *heard* while anything keeps coming from it (``lost_after`` seconds of
+  silence: lost), not only its 1 Hz heartbeats: at 20 % loss three in a row go missing
+  somewhere in a 9-vehicle minute;
+* a STATUSTEXT repeated within :data:`TEXT_REPEAT` seconds is taken once (a duplicated datagram).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,11 +30,45 @@ from mavlink_bridge.dialect import mode_name
 from mavlink_bridge.frames import Site, ned_to_enu
 from mavlink_bridge.telemetry import Attitude, GlobalPosition, Heartbeat, HomePosition, ParamValue, StatusText, Telemetry
 
+OFFSET_WINDOW = 1.0
+"""Seconds of fixes over which the clock offset is the least receive-minus-boot time."""
+REBOOT_GAP = 10.0
+"""A ``time_boot`` this many seconds behind the last fix kept means the vehicle rebooted."""
+TEXT_REPEAT = 0.5
+"""Seconds within which the same STATUSTEXT again is a duplicate, not a new message."""
+
+
+class ClockOffset:
+    """Station clock minus a vehicle's boot clock: the windowed minimum of ``receive - boot``."""
+
+    def __init__(self, window: float = OFFSET_WINDOW) -> None:
+        self.window = float(window)
+        self._samples: deque[tuple[float, float]] = deque()  # (receive time, offset), offsets increasing
+
+    def add(self, received: float, boot: float) -> float:
+        """Take one sample; returns the offset now."""
+        offset = received - boot
+        while self._samples and self._samples[-1][1] >= offset:
+            self._samples.pop()
+        self._samples.append((received, offset))
+        while self._samples[0][0] < received - self.window:
+            self._samples.popleft()
+        return self._samples[0][1]
+
+    @property
+    def value(self) -> float | None:
+        return self._samples[0][1] if self._samples else None
+
+    def reset(self) -> None:
+        self._samples.clear()
+
 
 @dataclass
 class VehicleState:
     system: int
     last_heartbeat: float | None = None
+    last_heard: float | None = None
+    """Station time of the last message of any kind from it."""
     mode: int | None = None
     armed: bool = False
     system_status: int | None = None
@@ -28,16 +77,30 @@ class VehicleState:
     velocity: np.ndarray | None = None
     """Scenario frame (m/s, z up)."""
     fix_time: float | None = None
+    """Station time the fix was measured (its ``time_boot`` through the clock offset)."""
+    fix_received: float | None = None
+    """Station time the fix arrived."""
+    time_boot: float | None = None
+    """The vehicle's time since boot of the fix (s)."""
     relative_altitude: float | None = None
     yaw: float | None = None
     home: tuple[float, float, float] | None = None
     texts: list[tuple[float, int, str]] = field(default_factory=list)
     fixes: int = 0
+    stale_fixes: int = 0
+    """Fixes ignored: not newer than the one kept (late, duplicated or reordered on the link)."""
+    reboots: int = 0
     params: dict[str, float] = field(default_factory=dict)
+    clock: ClockOffset = field(default_factory=ClockOffset, repr=False)
 
     @property
     def mode_name(self) -> str:
         return mode_name(self.mode) if self.mode is not None else "?"
+
+    @property
+    def clock_offset(self) -> float | None:
+        """Station clock minus the vehicle's boot clock (s), None before its first fix."""
+        return self.clock.value
 
     def position_at(self, t: float) -> np.ndarray:
         """The last fix moved on by its velocity to time ``t`` (dead reckoning over the age of the fix)."""
@@ -57,6 +120,8 @@ class FleetState:
         """Messages from systems not in the scenario, by system id."""
 
     def update(self, record: Telemetry, now: float) -> VehicleState | None:
+        """Take one record received at station time ``now``; the vehicle's state, or None when
+        the record was not taken (another system, a stale fix, a repeated text)."""
         v = self.vehicles.get(record.system)
         if v is None:
             if not (isinstance(record, Heartbeat) and record.is_gcs):
@@ -66,25 +131,44 @@ class FleetState:
             if record.component != 1 or record.is_gcs:
                 return v
             v.last_heartbeat, v.mode, v.armed, v.system_status = now, record.custom_mode, record.armed, record.system_status
-        elif isinstance(record, GlobalPosition):
-            v.position = self.site.from_geodetic(record.latitude, record.longitude, record.altitude)
-            v.velocity = ned_to_enu(np.asarray(record.velocity_ned))
-            v.fix_time, v.relative_altitude = now, record.relative_altitude
-            v.fixes += 1
-        elif isinstance(record, Attitude):
+        v.last_heard = now if v.last_heard is None else max(v.last_heard, now)
+        if isinstance(record, GlobalPosition):
+            return v if self._fix(v, record, now) else None
+        if isinstance(record, Attitude):
             v.yaw = record.yaw
         elif isinstance(record, HomePosition):
             v.home = (record.latitude, record.longitude, record.altitude)
         elif isinstance(record, ParamValue):
             v.params[record.name] = record.value
         elif isinstance(record, StatusText):
+            if any(t >= now - TEXT_REPEAT and sev == record.severity and text == record.text
+                   for t, sev, text in reversed(v.texts[-8:])):
+                return None
             v.texts.append((now, record.severity, record.text))
         return v
+
+    def _fix(self, v: VehicleState, record: GlobalPosition, now: float) -> bool:
+        if record.latitude == 0.0 and record.longitude == 0.0:
+            return False  # no position yet (as gcs.flight_log reads it)
+        boot = float(record.time_boot)
+        if v.time_boot is not None and boot <= v.time_boot:
+            if boot >= v.time_boot - REBOOT_GAP:
+                v.stale_fixes += 1
+                return False
+            v.reboots += 1  # its boot clock started again: so does the offset
+            v.clock.reset()
+        offset = v.clock.add(now, boot)
+        v.position = self.site.from_geodetic(record.latitude, record.longitude, record.altitude)
+        v.velocity = ned_to_enu(np.asarray(record.velocity_ned))
+        v.time_boot, v.fix_time, v.fix_received = boot, boot + offset, now
+        v.relative_altitude = record.relative_altitude
+        v.fixes += 1
+        return True
 
     # ------------------------------------------------------------------ views
     def heard(self, now: float) -> list[int]:
         return [s for s, v in self.vehicles.items()
-                if v.last_heartbeat is not None and now - v.last_heartbeat <= self.lost_after]
+                if v.last_heard is not None and now - v.last_heard <= self.lost_after]
 
     def missing(self, now: float) -> list[int]:
         heard = set(self.heard(now))
@@ -103,7 +187,9 @@ class FleetState:
         return np.stack([self.vehicles[s].velocity for s in self.systems])
 
     def fix_ages(self, now: float) -> np.ndarray:
-        return np.array([now - (self.vehicles[s].fix_time or -np.inf) for s in self.systems])
+        """Seconds since each vehicle's last fix was measured."""
+        return np.array([now - (self.vehicles[s].fix_time if self.vehicles[s].fix_time is not None else -np.inf)
+                         for s in self.systems])
 
     def last_text(self, system: int) -> str | None:
         texts = self.vehicles[system].texts

@@ -1,0 +1,166 @@
+"""The ground station's picture of the fleet when telemetry comes late, twice or out of order:
+records fed by hand (exact), then a real vehicle behind the lossy relay on loopback UDP."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from gcs.station.clock import Clock
+from gcs.station.fleet_state import OFFSET_WINDOW, REBOOT_GAP, TEXT_REPEAT, FleetState
+from mavlink_bridge import commands
+from mavlink_bridge.dialect import MAV
+from mavlink_bridge.frames import SITL_HOME, Site
+from mavlink_bridge.link import Link
+from mavlink_bridge.relay import Impairment, Relay
+from mavlink_bridge.telemetry import Attitude, GlobalPosition, Heartbeat, StatusText, decode
+from vehicle_sim import SimulatedFleet, homes_on_line
+
+SITE = Site(*SITL_HOME, z0_height=0.0)
+T0 = 1.7e9  # the station's clock: seconds since the epoch
+
+
+def fix(boot: float, east: float = 0.0, ve: float = 0.0, system: int = 1) -> GlobalPosition:
+    """A GLOBAL_POSITION_INT ``east`` metres east of the site at ``boot``, moving east at ``ve``."""
+    lat, lon, alt = SITE.to_geodetic(np.array([east, 0.0, 10.0]))
+    return GlobalPosition(system, boot, float(lat), float(lon), float(alt), 10.0, (0.0, ve, 0.0), None)
+
+
+def heartbeat(system: int = 1) -> Heartbeat:
+    return Heartbeat(system, 1, MAV.MAV_TYPE_QUADROTOR, MAV.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, MAV.MAV_STATE_STANDBY)
+
+
+def test_a_fix_not_newer_than_the_last_one_kept_is_ignored() -> None:
+    fleet = FleetState([1], SITE)
+    arrivals = [(10.0, 0.0), (10.2, 2.0), (10.1, 1.0), (10.2, 2.0), (10.3, 3.0)]  # (time_boot, east): late, then twice
+    taken = [fleet.update(fix(b, e), T0 + b + 0.05 * k) is not None for k, (b, e) in enumerate(arrivals)]
+    v = fleet.vehicles[1]
+    assert taken == [True, True, False, False, True]
+    assert (v.fixes, v.stale_fixes, v.time_boot) == (3, 2, 10.3)
+    assert v.position[0] == pytest.approx(3.0, abs=1e-3)  # the newest measurement, not the last arrival
+
+
+def test_a_fix_is_dated_when_it_was_measured_through_the_least_delay_seen() -> None:
+    fleet = FleetState([1], SITE)
+    offset = T0 - 50.0  # the station's clock minus the vehicle's boot clock
+    delays = [0.30, 0.02, 0.25, 0.10]
+    for k, d in enumerate(delays):
+        boot = 50.0 + 0.1 * k
+        fleet.update(fix(boot, ve=2.0), offset + boot + d)
+        v = fleet.vehicles[1]
+        least = min(delays[: k + 1])
+        assert v.fix_time == pytest.approx(offset + boot + least)
+        assert v.fix_received == pytest.approx(offset + boot + d)
+        assert fleet.fix_ages(offset + boot + d)[0] == pytest.approx(d - least)  # the jitter part of its age
+    v = fleet.vehicles[1]
+    later = v.fix_time + 0.5
+    assert fleet.positions(later)[0, 0] == pytest.approx(v.position[0] + 2.0 * 0.5)  # dead reckoned from then
+
+
+def test_the_clock_offset_follows_a_vehicle_clock_that_slips() -> None:
+    fleet = FleetState([1], SITE)
+    offset = T0 - 50.0
+    t = 0.0
+    for k in range(20):  # 2 s of fixes delivered at once
+        t = 0.1 * k
+        fleet.update(fix(50.0 + t), offset + 50.0 + t)
+    slipped = offset + 1.0  # the vehicle's clock stood still for 1 s (an overloaded simulator)
+    for k in range(20, 20 + int(10 * (OFFSET_WINDOW + 0.3))):
+        t = 0.1 * k
+        fleet.update(fix(50.0 + t), slipped + 50.0 + t)
+    v = fleet.vehicles[1]
+    assert v.clock_offset == pytest.approx(slipped)
+    assert fleet.fix_ages(slipped + 50.0 + t)[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_reboot_starts_the_vehicle_clock_afresh() -> None:
+    fleet = FleetState([1], SITE)
+    fleet.update(fix(500.0, 1.0), T0)
+    assert fleet.update(fix(500.0 - REBOOT_GAP / 2, 2.0), T0 + 1.0) is None  # only late
+    assert fleet.update(fix(0.5, 3.0), T0 + 2.0) is not None  # booted again
+    v = fleet.vehicles[1]
+    assert (v.reboots, v.time_boot, v.clock_offset) == (1, 0.5, pytest.approx(T0 + 1.5))
+    assert v.position[0] == pytest.approx(3.0, abs=1e-3)
+
+
+def test_a_vehicle_is_heard_while_anything_comes_from_it_not_only_heartbeats() -> None:
+    fleet = FleetState([1, 2], SITE, lost_after=3.0)
+    fleet.update(heartbeat(1), T0)
+    fleet.update(heartbeat(2), T0)
+    for k in range(1, 60):  # 6 s: vehicle 1's heartbeats all lost, its positions and attitude come
+        fleet.update(fix(100.0 + 0.1 * k, system=1), T0 + 0.1 * k)
+        fleet.update(Attitude(1, 0.0, 0.0, 0.0), T0 + 0.1 * k)
+    assert fleet.heard(T0 + 6.0) == [1]
+    assert fleet.missing(T0 + 6.0) == [2]
+    assert fleet.vehicles[1].last_heartbeat == T0  # what the heartbeat said stays dated
+    assert fleet.missing(T0 + 5.9 + 3.01) == [1, 2]
+
+
+def test_a_text_repeated_at_once_is_a_duplicate_and_later_a_new_message() -> None:
+    fleet = FleetState([1], SITE)
+    text = StatusText(1, MAV.MAV_SEVERITY_CRITICAL, "PreArm: Need Position Estimate")
+    assert fleet.update(text, T0) is not None
+    assert fleet.update(text, T0 + TEXT_REPEAT / 2) is None
+    assert fleet.update(text, T0 + 2 * TEXT_REPEAT) is not None
+    assert [t for t, _, _ in fleet.vehicles[1].texts] == [T0, T0 + 2 * TEXT_REPEAT]
+
+
+def test_no_position_yet_is_not_a_position() -> None:
+    fleet = FleetState([1], SITE)
+    assert fleet.update(GlobalPosition(1, 1.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), None), T0) is None
+    assert not fleet.have_positions()
+
+
+@pytest.fixture
+def vehicle_behind_a_jittery_link():
+    """One simulated copter at speed-up 4 sending through a relay that jitters its telemetry by
+    up to 0.4 s, reorders 20 % and duplicates 20 % of it; the station's link on loopback."""
+    speedup = 4.0
+    link = Link("udpin:127.0.0.1:0")
+    relay = Relay(link.local_address, down=Impairment(jitter=0.4, reorder=0.2, duplicate=0.2), seed=5,
+                  time_scale=speedup).start()
+    fleet = None
+    try:
+        fleet = SimulatedFleet(homes_on_line(1), out=relay.address, speedup=speedup, arm_delay=0.5).start()
+        yield fleet, relay, link, Clock(speedup)
+    finally:
+        if fleet is not None:
+            fleet.stop()
+        relay.stop()
+        link.close()
+
+
+def test_over_a_jittery_link_fixes_are_kept_in_measurement_order_and_dated_by_the_vehicle(vehicle_behind_a_jittery_link) -> None:
+    fleet, relay, link, clock = vehicle_behind_a_jittery_link
+    state = FleetState([1], SITE)
+    raw, errors, true_ages = [], [], []
+    asked = -1e9
+    end = time.monotonic() + 4.0
+    while time.monotonic() < end and len(raw) < 150:
+        if not raw and time.monotonic() - asked > 0.5 and 1 in link.peers:  # 10 Hz of GLOBAL_POSITION_INT
+            link.send(commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0).encode(link.mav, 1), 1)
+            asked = time.monotonic()
+        for msg in link.recv(0.05):
+            record = decode(msg)
+            if not isinstance(record, GlobalPosition):
+                continue
+            now = clock.now()
+            true_age = fleet.sim_time() - record.time_boot  # how long ago the vehicle measured it
+            raw.append(record.time_boot)
+            if state.update(record, now) is not None:
+                errors.append(state.fix_ages(now)[0] - true_age)
+                true_ages.append(true_age)
+    v = state.vehicles[1]
+    assert len(raw) >= 100, f"only {len(raw)} fixes in 4 s"
+    running_max = np.maximum.accumulate(raw)
+    late = int(np.sum(np.array(raw[1:]) <= running_max[:-1]))
+    assert late > 10 and relay.stats["down"]["duplicated"] > 0  # the link really reordered and repeated
+    assert v.stale_fixes == late and v.fixes == len(raw) - late
+    assert v.time_boot == max(raw)
+    # Dated on arrival, a fix would look fresh (age 0) however long it travelled; dated by its
+    # time_boot through the least delay of the last second, its age is short only by that least delay.
+    assert np.mean(true_ages) > 0.08
+    assert abs(float(np.mean(errors))) < 0.4 * float(np.mean(true_ages))
+    assert float(np.max(np.abs(errors))) < 0.2  # half the jitter
