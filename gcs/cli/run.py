@@ -52,7 +52,7 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
 
 
 def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
-         forward: Optional[str], context: dict, before=None) -> int:
+         forward: Optional[str], context: dict, signing=None, before=None) -> int:
     """Run the ground station on ``link_url`` and write every output; the exit code."""
     from gcs.flight_log import flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
@@ -69,7 +69,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
     clock = Clock(speedup)
     tlog = TlogWriter(tlog_path)
     try:
-        link = open_link(link_urls, tlog=tlog, clock=clock.now, forward=forward)
+        link = open_link(link_urls, tlog=tlog, clock=clock.now, forward=forward, signing=signing)
     except OSError as exc:
         tlog.close()
         raise UserError(f"cannot open {link_url}: {exc.strerror or exc}") from None
@@ -162,6 +162,14 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
     return 0 if data["ok"] else 1
 
 
+def _signing(key_file: Optional[Path]):
+    """The ground station's signing (required) from ``--signing-key-file`` or FORMATION_SIGNING_KEY; None without a key."""
+    from mavlink_bridge.signing import SigningConfig, load_secret
+
+    secret = load_secret(key_file)
+    return None if secret is None else SigningConfig(secret, require=True)
+
+
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.3f}"
 
@@ -183,6 +191,7 @@ def run(
     tolerance: Optional[float] = typer.Option(None, "--tolerance", show_default="the scenario's error_tolerance", help="RMS formation error (m) that counts as reached."),
     max_horizons: Optional[int] = typer.Option(None, "--max-horizons", help="Give up after this many horizons of the reconfiguration."),
     forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT (QGroundControl, MAVProxy)."),
+    signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing: a file (mode 600) with the shared passphrase or 64 hex digits; unsigned input is then refused."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
 ) -> None:
     """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case)."""
@@ -201,8 +210,10 @@ def run(
         port = probe.local_address[1]
         probe.close()
     systems = list(range(1, sc.n_vehicles + 1))
-    vehicles = SimulatedVehicles(homes_under_starts(sc), port, folder, speedup=speedup, arm_delay=arm_delay, seed=sc.seed)
-    context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)"}
+    vehicles = SimulatedVehicles(homes_under_starts(sc), port, folder, speedup=speedup, arm_delay=arm_delay, seed=sc.seed, signing=signing)
+    signing = _signing(signing_key_file)
+    context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)",
+               "signing": "required" if signing else "off"}
     started = {}
 
     def start_vehicles(link) -> None:
@@ -210,7 +221,7 @@ def run(
         started["t"] = time.monotonic()
 
     try:
-        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, before=start_vehicles)
+        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, signing, before=start_vehicles)
     finally:
         vehicles.stop()
     if code:
@@ -233,6 +244,7 @@ def connect(
     discover_timeout: float = typer.Option(30.0, "--discover-timeout", help="Seconds to wait for the vehicles' heartbeats."),
     no_stage: bool = typer.Option(False, "--no-stage", help="Start the reconfiguration from where the vehicles are."),
     forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT."),
+    signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing: a file (mode 600) with the shared passphrase or 64 hex digits; unsigned input is then refused."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
 ) -> None:
     """The ground station alone, against vehicles already running (ours, ArduPilot SITL, real copters)."""
@@ -247,8 +259,10 @@ def connect(
     systems = _parse_sysids(sysids, sc.n_vehicles)
     folder = out if out is not None else Path("results") / f"connect-{sc.name}"
     make_output_folder(folder)
-    context = {"scenario": sc.name, "command": "connect", "vehicles": " ".join(urls)}
-    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context)
+    signing = _signing(signing_key_file)
+    context = {"scenario": sc.name, "command": "connect", "vehicles": " ".join(urls),
+               "signing": "required" if signing else "off"}
+    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context, signing)
     if code:
         raise typer.Exit(code)
 
@@ -272,6 +286,7 @@ def sim(
     speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second."),
     arm_delay: Optional[float] = typer.Option(None, "--arm-delay", help="Seconds after boot before they can arm."),
     seed: int = typer.Option(0, "--seed", help="Seed of wind gusts and sensor noise."),
+    signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing key file (mode 600): the vehicles sign and refuse unsigned input."),
 ) -> None:
     """The simulated vehicles alone (ports and ids printed); Ctrl-C stops them."""
     import subprocess
@@ -279,6 +294,8 @@ def sim(
     if (scenario is None) == (count is None):
         raise UserError("give exactly one of --scenario S or --count N")
     args = [sys.executable, "-m", "vehicle_sim", "--out", out, "--speedup", repr(speedup), "--seed", str(seed)]
+    if _signing(signing_key_file) is not None:  # the path (or the inherited environment), never the key
+        args += (["--signing-key-file", str(signing_key_file)] if signing_key_file is not None else []) + ["--require-signing"]
     if arm_delay is not None:
         args += ["--arm-delay", repr(arm_delay)]
     if scenario is not None:
