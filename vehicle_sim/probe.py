@@ -25,10 +25,12 @@ class Received:
 
 
 class Probe:
-    """A ground station on ``127.0.0.1:port`` (0: any free port) that records what it hears."""
+    """A ground station on ``127.0.0.1:port`` (0: any free port) that records what it hears;
+    ``signing`` (a :class:`~mavlink_bridge.signing.SigningConfig`) signs what it sends, ``tlog``
+    (a :class:`~mavlink_bridge.tlog.TlogWriter`) records every frame."""
 
-    def __init__(self, port: int = 0, fleet: Any = None) -> None:
-        self.link = Link(f"udpin:127.0.0.1:{port}")
+    def __init__(self, port: int = 0, fleet: Any = None, signing: Any = None, tlog: Any = None) -> None:
+        self.link = Link(f"udpin:127.0.0.1:{port}", signing=signing, tlog=tlog)
         try:  # a fleet at a high speed-up sends thousands of datagrams a second: room for bursts
             self.link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         except OSError:
