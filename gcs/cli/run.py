@@ -52,8 +52,9 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
 
 
 def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
-         forward: Optional[str], context: dict, signing=None, before=None) -> int:
-    """Run the ground station on ``link_url`` and write every output; the exit code."""
+         forward: Optional[str], context: dict, signing=None, before=None, after=None) -> int:
+    """Run the ground station on ``link_url`` and write every output; the exit code.
+    ``after()``, called once the link is closed, returns more entries for the report."""
     from gcs.flight_log import flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
@@ -126,6 +127,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
     finally:
         link.close()
         tlog.close()
+    extra = after() if after is not None else {}
     metrics = None
     if tlog_path.exists():
         flight = load_flight(tlog_path)
@@ -133,7 +135,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
         metrics = m.to_dict()
         metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
     context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
-                   encoder=options.encoder, link=link_url)
+                   encoder=options.encoder, link=link_url, commands=dict(station.tracker.counts), **extra)
     write_horizons_csv(outcome.rows, folder / "horizons.csv")
     data = write_report(folder, outcome, context, metrics)
     try:
@@ -154,6 +156,12 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
         + f"; setpoints {_rate(m)} Hz per vehicle; results in {folder}/",
         highlight=False,
     )
+    relay = extra.get("lossy_link")
+    if relay:
+        console.print("lossy link: " + "; ".join(
+            f"{d} {relay[d]['received']} datagrams, {100 * relay[d]['loss_rate']:.1f} % dropped, "
+            f"{relay[d]['duplicated']} duplicated, {relay[d]['out_of_order']} out of order" for d in ("up", "down"))
+            + f"; commands {_commands(context['commands'])}", highlight=False)
     if interrupted:
         return 130
     if outcome.failure:
@@ -172,6 +180,25 @@ def _signing(key_file: Optional[Path]):
 
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.3f}"
+
+
+def _commands(counts: dict) -> str:
+    return ", ".join(f"{counts.get(k, 0)} {k.replace('_', ' ')}" for k in ("sent", "resent", "accepted", "rejected", "given_up"))
+
+
+def _link_settings(loss: float, delay: float, jitter: float, duplicate: float, reorder: float,
+                   uplink: Optional[str], downlink: Optional[str]):
+    """Both directions' :class:`~mavlink_bridge.relay.Impairment`, or None for a clean link."""
+    from mavlink_bridge.relay import Impairment, settings_from_options
+
+    try:
+        both = Impairment(loss, delay, jitter, duplicate, reorder)
+        settings = settings_from_options(both, uplink, downlink)
+    except ValueError as exc:
+        raise UserError(f"lossy link: {exc}") from None
+    if all(imp.clean for imp in settings.values()) and uplink is None and downlink is None:
+        return None
+    return settings
 
 
 def _rate(metrics: dict) -> str:
@@ -193,13 +220,25 @@ def run(
     forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT (QGroundControl, MAVProxy)."),
     signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing: a file (mode 600) with the shared passphrase or 64 hex digits; unsigned input is then refused."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
+    loss: float = typer.Option(0.0, "--loss", help="Lossy link, both directions: probability a datagram is dropped."),
+    delay: float = typer.Option(0.0, "--delay", help="Lossy link: seconds (of the run) added to every datagram."),
+    jitter: float = typer.Option(0.0, "--jitter", help="Lossy link: up to this many seconds more, uniform."),
+    duplicate: float = typer.Option(0.0, "--duplicate", help="Lossy link: probability a datagram is sent twice."),
+    reorder: float = typer.Option(0.0, "--reorder", help="Lossy link: probability a datagram swaps places with the next."),
+    uplink: Optional[str] = typer.Option(None, "--uplink", help="Station → vehicles only, e.g. loss=0.3,jitter=0.05 (over the options above)."),
+    downlink: Optional[str] = typer.Option(None, "--downlink", help="Vehicles → station only, e.g. loss=0.1,duplicate=0.05."),
+    link_seed: Optional[int] = typer.Option(None, "--link-seed", show_default="the scenario's seed", help="Seed of the lossy link's draws."),
 ) -> None:
-    """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case)."""
+    """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case).
+    With any --loss/--delay/--jitter/--duplicate/--reorder/--uplink/--downlink, a lossy link
+    (mavlink_bridge.relay) sits between the ground station and the vehicles; its counts go in
+    report.json ("lossy_link") and relay.json, what it received in relay.tlog."""
     from gcs.scenario import load_scenario
-    from gcs.station.launch import SimulatedVehicles, homes_under_starts
+    from gcs.station.launch import LossyLink, SimulatedVehicles, homes_under_starts
     from mavlink_bridge.link import Link
 
     sc = load_scenario(scenario)
+    link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
     options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
     folder = out if out is not None else Path("results") / f"run-{sc.name}"
     make_output_folder(folder)
@@ -210,20 +249,37 @@ def run(
         port = probe.local_address[1]
         probe.close()
     systems = list(range(1, sc.n_vehicles + 1))
-    vehicles = SimulatedVehicles(homes_under_starts(sc), port, folder, speedup=speedup, arm_delay=arm_delay, seed=sc.seed, signing=signing)
+    relay = None
+    if link_settings is not None:
+        relay = LossyLink(port, folder, up=link_settings["up"], down=link_settings["down"],
+                          seed=sc.seed if link_seed is None else link_seed, time_scale=speedup)
+    vehicles = None
     signing = _signing(signing_key_file)
     context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)",
                "signing": "required" if signing else "off"}
     started = {}
 
     def start_vehicles(link) -> None:
+        nonlocal vehicles
+        vehicles_port = relay.start() if relay is not None else port
+        vehicles = SimulatedVehicles(homes_under_starts(sc), vehicles_port, folder, speedup=speedup,
+                                     arm_delay=arm_delay, seed=sc.seed, signing=signing)
         vehicles.start()
         started["t"] = time.monotonic()
 
+    def stop_relay() -> dict:
+        if relay is None:
+            return {}
+        return {"lossy_link": relay.stop()}
+
     try:
-        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, signing, before=start_vehicles)
+        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, signing,
+                    before=start_vehicles, after=stop_relay)
     finally:
-        vehicles.stop()
+        if vehicles is not None:
+            vehicles.stop()
+        if relay is not None:
+            relay.stop()
     if code:
         raise typer.Exit(code)
 

@@ -1,5 +1,6 @@
 """Start simulated vehicles (``python -m vehicle_sim``) for ``formation run``, one process for
-the whole fleet, each vehicle's home on the ground under its start in the scenario."""
+the whole fleet, each vehicle's home on the ground under its start in the scenario; and, between
+them and the ground station, a lossy link (:class:`LossyLink`) when one is asked for."""
 
 from __future__ import annotations
 
@@ -99,6 +100,71 @@ class SimulatedVehicles:
             p.wait(5.0)
 
     def __enter__(self) -> "SimulatedVehicles":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+
+class LossyLink:
+    """The fault injector (``python -m mavlink_bridge.relay``) as a child process between the
+    ground station's port and the vehicles; a context manager that always stops it. Its counts
+    are in :attr:`stats` (and ``relay.json``) once it has stopped; every datagram it received,
+    before any fault, in ``relay.tlog``."""
+
+    def __init__(self, gcs_port: int, folder: Path, *, up: Any, down: Any, seed: int = 0,
+                 time_scale: float = 1.0) -> None:
+        from dataclasses import asdict
+
+        self.folder = Path(folder)
+        self.log_file = self.folder / "relay.log"
+        self.stats_file = self.folder / "relay.json"
+        self.tlog_file = self.folder / "relay.tlog"
+        self.stats_file.unlink(missing_ok=True)
+        spec = lambda imp: ",".join(f"{k}={v!r}" for k, v in asdict(imp).items())  # noqa: E731
+        self.args = [sys.executable, "-m", "mavlink_bridge.relay", "--gcs", f"127.0.0.1:{gcs_port}",
+                     "--up", spec(up), "--down", spec(down), "--seed", str(int(seed)),
+                     "--time-scale", repr(float(time_scale)), "--stats", str(self.stats_file),
+                     "--tlog", str(self.tlog_file)]
+        self.process: subprocess.Popen[bytes] | None = None
+        self.port: int | None = None
+        """Where the vehicles must send (known once started)."""
+        self.stats: dict[str, Any] | None = None
+
+    def start(self, timeout: float = 15.0) -> int:
+        log = self.log_file.open("wb")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.process = subprocess.Popen(self.args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        log.close()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            text = self.log_file.read_text(errors="replace")
+            if self.process.poll() is not None:
+                raise RuntimeError(f"the lossy link exited with code {self.process.returncode}: {text.strip()[-300:]}")
+            if "\nready" in "\n" + text:
+                first = text.splitlines()[0].split()  # relay 127.0.0.1:PORT -> ...
+                self.port = int(first[1].rpartition(":")[2])
+                return self.port
+            time.sleep(0.05)
+        self.stop()
+        raise RuntimeError(f"the lossy link did not get ready within {timeout:g} s")
+
+    def stop(self) -> dict[str, Any] | None:
+        """Stop it (SIGTERM: it writes its counts) and read the counts."""
+        p, self.process = self.process, None
+        if p is not None and p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5.0)
+        if self.stats is None and self.stats_file.exists():
+            self.stats = json.loads(self.stats_file.read_text())
+        return self.stats
+
+    def __enter__(self) -> "LossyLink":
         self.start()
         return self
 
