@@ -598,8 +598,10 @@ def _caption(cases: Sequence[LinkCase], speedup: float) -> str:
     window = [c.metrics.window for c in cases if c.metrics is not None]
     clock = "real time (speed-up 1)" if speedup == 1 else f"speed-up {speedup:g}: rates and times in simulated seconds"
     span = f"{min(window):.1f}-{max(window):.1f} s" if window else "no"
+    loads = [c.load_average for c in cases if math.isfinite(c.load_average)]
+    machine = f", its 1-min load average {min(loads):.1f}-{max(loads):.1f} as the runs began" if loads else ""
     return (f"one ground-station process against N simulated copters (their own process, on the same "
-            f"{os.cpu_count()}-core machine), {clock}; {span} of closed loop per run; 10 Hz setpoint schedule "
+            f"{os.cpu_count()}-core machine{machine}), {clock}; {span} of closed loop per run; 10 Hz setpoint schedule "
             f"+ each new plan at once; late = gap after the previous setpoint to that vehicle beyond 100 ms; "
             f"between plans = without the gap that ends with each horizon's plan; fix->next setpoint = fix received -> "
             f"next setpoint to that vehicle; fix->plan = age of the fix a plan used when its setpoint went out; "
