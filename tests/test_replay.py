@@ -265,8 +265,10 @@ def test_scenario_vehicles_can_be_other_system_ids_and_missing_ones_are_named(sy
     assert m.systems == [1, 2] and m.missing == [7]
     assert m.assignment == {1: 2, 2: 3}  # the two present, to the slots nearest their ends
     assert m.final_error_max == pytest.approx(0.2, abs=0.01)
-    with pytest.raises(UserError, match="3 vehicles but 2 system ids"):
-        flight_metrics(synth, sc, systems=[1, 2])
+    shrunk = flight_metrics(synth, sc, systems=[1, 2])  # a formation that lost a vehicle
+    assert shrunk.systems == [1, 2] and len(set(shrunk.assignment.values())) == 2  # distinct slots
+    with pytest.raises(UserError, match=r"3 vehicles \(slots\) but 4 system ids"):
+        flight_metrics(synth, sc, systems=[1, 2, 3, 4])
     assert flight_metrics(synth, sc, d_safe=1.0).breaches == []
 
 
