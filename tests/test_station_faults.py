@@ -170,8 +170,9 @@ def test_a_restarted_ground_station_takes_the_vehicles_as_they_are_and_completes
     first.wait_for("reconfigure k=3")
     first.kill()  # kill -9 mid-manoeuvre
     killed_sim = fleet.sim_time()
-    # The copters stop on their guided timeout (3 s of their clock) and hover.
-    while fleet.sim_time() < killed_sim + 6.0:
+    # The copters stop on their guided timeout (3 s of their clock), brake (up to 10 m/s at
+    # 2.5 m/s^2: 4 s) and hover.
+    while fleet.sim_time() < killed_sim + 9.0:
         time.sleep(0.05)
     speeds = np.linalg.norm(fleet.velocities, axis=1)
     assert speeds.max() < 0.3, speeds
