@@ -52,7 +52,7 @@ from mavlink_bridge.dialect import (
     GCS_SYSTEM_ID, IGNORE_ACCEL, IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW, IGNORE_YAW_RATE, MAV,
     mode_name,
 )
-from mavlink_bridge.frames import Site
+from mavlink_bridge.frames import Site, ned_offset_geodetic, ned_to_enu
 from mavlink_bridge.tlog import TlogStats, read_tlog
 
 AUTOPILOT_COMPONENT = 1
@@ -713,3 +713,376 @@ def setpoint_rates(flight: FlightLog) -> dict[int, dict[str, float]]:
         out[s] = {"rate": (t.size - 1) / span if span > 0 else math.inf,
                   "max_gap": float(np.diff(t).max()), "count": int(t.size)}
     return out
+
+
+# ----------------------------------------------------------------------------- setpoint audit
+GUIDED_TIMEOUT = 3.0
+"""Seconds ArduPilot Copter keeps flying the last GUIDED velocity or attitude target (then it
+stops): the longest a setpoint can act when no other follows it."""
+SETPOINT_VIOLATIONS = ("not_finite", "target", "bounds", "geofence")
+"""What :func:`audit_setpoints` looks for: a used field that is NaN or infinite; a target that is
+not one vehicle of the scenario (0, a foreign system); a velocity faster than the controller's
+speed bound, a roll or pitch outside its angle bounds, a thrust outside [0, 1] or a quaternion
+that is not a rotation; a setpoint that would take its vehicle outside the scenario's
+state_bounds (or further out)."""
+_GRAVITY = 9.80665
+_SPEED_UP, _SPEED_DOWN = 2.5, 1.5
+"""ArduPilot's WPNAV_SPEED_UP / WPNAV_SPEED_DN defaults: the climb and descent rates GUIDED reads
+SET_ATTITUDE_TARGET's thrust 1 and 0 as (0.5 holds altitude)."""
+_VELOCITY_FRAMES = {getattr(MAV, f"MAV_FRAME_{n}") for n in (
+    "LOCAL_NED", "LOCAL_OFFSET_NED", "GLOBAL", "GLOBAL_INT", "GLOBAL_RELATIVE_ALT", "GLOBAL_RELATIVE_ALT_INT",
+    "GLOBAL_TERRAIN_ALT", "GLOBAL_TERRAIN_ALT_INT")}
+"""Frames whose velocity is north-east-down over the ground (the body frames turn with the vehicle)."""
+
+
+@dataclass(frozen=True)
+class SetpointViolation:
+    """One setpoint that breaks a rule."""
+
+    t: float
+    """Seconds since the log's first message."""
+    sender: int
+    target: int
+    message: str
+    kind: str
+    """One of :data:`SETPOINT_VIOLATIONS`."""
+    reason: str
+
+
+@dataclass
+class SetpointAudit:
+    """Every setpoint a ground station sent in a log, against one scenario's rules."""
+
+    systems: list[int]
+    checked: int = 0
+    """Setpoints looked at (every SET_POSITION_TARGET_* and SET_ATTITUDE_TARGET from a ground station)."""
+    by_message: dict[str, int] = field(default_factory=dict)
+    violations: dict[str, int] = field(default_factory=lambda: {k: 0 for k in SETPOINT_VIOLATIONS})
+    """Setpoints breaking each rule (one setpoint may break several)."""
+    examples: list[SetpointViolation] = field(default_factory=list)
+    """The first few of each kind, in time order."""
+    speed_limit: float | None = None
+    roll_bounds: tuple[float, float] | None = None
+    pitch_bounds: tuple[float, float] | None = None
+    state_bounds: list[list[float]] | None = None
+    """The geofence (x, y, z rows of [min, max], scenario frame); None: no geofence to check."""
+    geofence_unchecked: int = 0
+    """Setpoints whose effect on the position could not be judged (a non-finite field, no fix of
+    the vehicle yet, a body frame, terrain altitude, a local position with no origin in the log)."""
+
+    @property
+    def ok(self) -> bool:
+        return not any(self.violations.values())
+
+    @property
+    def violated(self) -> int:
+        return sum(self.violations.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["ok"] = self.ok
+        return d
+
+    def describe(self) -> str:
+        """One line: what was checked and what broke."""
+        if not self.checked:
+            return "no setpoints sent"
+        fence = "no geofence (state_bounds) to check" if self.state_bounds is None else "inside the geofence"
+        if self.ok:
+            return (f"all {self.checked} setpoints finite, addressed to vehicles {_id_list(self.systems)}, within "
+                    f"the input bounds and {fence}"
+                    + (f" ({self.geofence_unchecked} not judged against the geofence)" if self.geofence_unchecked else ""))
+        broken = ", ".join(f"{n} {k.replace('_', '-')}" for k, n in self.violations.items() if n)
+        return f"{self.checked} setpoints, VIOLATIONS: {broken}"
+
+
+def _id_list(ids: Sequence[int]) -> str:
+    return ", ".join(map(str, ids)) or "none"
+
+
+def audit_setpoints(flight: "FlightLog | str | os.PathLike[str]", scenario: Any, systems: Sequence[int] | None = None,
+                    *, max_examples: int = 10) -> SetpointAudit:
+    """Go over every setpoint a ground station sent in the log (SET_POSITION_TARGET_LOCAL_NED,
+    SET_POSITION_TARGET_GLOBAL_INT, SET_ATTITUDE_TARGET from a system in ``flight.gcs``) and
+    report each that breaks one of :data:`SETPOINT_VIOLATIONS`, for ``scenario``'s vehicles
+    (``systems``: their ids, default 1..N).
+
+    The geofence check moves the vehicle's logged position at the setpoint's time by what the
+    setpoint asks for as long as it acts (until the next setpoint to it, at most
+    :data:`GUIDED_TIMEOUT`): a velocity at that velocity; an attitude by the acceleration of its
+    tilt from the velocity the vehicle last reported (GLOBAL_POSITION_INT), climbing at
+    ArduPilot's default reading of thrust; a position is the point itself. Out of the box, or further out on an axis it is already out
+    on, is a violation.
+    """
+    if not isinstance(flight, FlightLog):
+        flight = load_flight(flight)
+    if flight.path is None:
+        raise ValueError("audit_setpoints needs a FlightLog read from a file (load_flight)")
+    n = int(scenario.n_vehicles)
+    ids = [int(s) for s in systems] if systems is not None else list(range(1, n + 1))
+    if not 1 <= len(ids) <= n:
+        # Fewer is a formation that shrank (vehicles lost): they are judged in distinct slots.
+        raise UserError(f"the scenario has {n} vehicles (slots) but {len(ids)} system ids were given")
+    cfg = scenario.controller
+    bounds = cfg.input_bounds
+    box = None if cfg.state_bounds is None else np.asarray(cfg.state_bounds, dtype=float)
+    audit = SetpointAudit(
+        systems=ids, speed_limit=float(max(abs(bounds.speed[0]), abs(bounds.speed[1]))),
+        roll_bounds=tuple(map(float, bounds.roll)), pitch_bounds=tuple(map(float, bounds.pitch)),
+        state_bounds=None if box is None else box.tolist(),
+    )
+    site = scenario.site
+    tracks, _ = flight.positions(site)
+    tracks = {s: _strictly_increasing(t, p) for s, (t, p) in tracks.items()}
+    homes = {s: float(f.alt[0] - f.relative_alt[0]) for s, f in flight.fixes.items() if len(f)}
+    members = set(ids)
+
+    # The setpoints in time order, each with how long it acts (until the next one to its target).
+    rows: list[tuple[float, int, Any]] = []
+    origins: dict[int, list[tuple[float, tuple[float, float, float]]]] = defaultdict(list)
+    reported: dict[int, list[tuple[float, np.ndarray]]] = defaultdict(list)  # the velocity each fix reports
+    for t, msg in read_tlog(flight.path):
+        kind = msg.get_type()
+        src = msg.get_srcSystem()
+        if (kind == "GLOBAL_POSITION_INT" and src not in flight.gcs and msg.get_srcComponent() == AUTOPILOT_COMPONENT
+                and (msg.lat or msg.lon)):
+            reported[src].append((t - flight.t0, ned_to_enu(np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 0.01)))
+        elif kind in ("GPS_GLOBAL_ORIGIN", "HOME_POSITION") and src not in flight.gcs:
+            origins[src].append((t - flight.t0, (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)))
+        elif kind in SETPOINT_TYPES and src in flight.gcs:
+            rows.append((t - flight.t0, src, msg))
+    rows.sort(key=lambda r: r[0])
+    velocities = {s: (np.array([t for t, _ in v]), np.array([x for _, x in v])) for s, v in reported.items()}
+    next_time: dict[int, float] = {}
+    holds = [0.0] * len(rows)
+    for k in range(len(rows) - 1, -1, -1):
+        t, _, msg = rows[k]
+        target = int(msg.target_system)
+        holds[k] = min(next_time.get(target, math.inf) - t, GUIDED_TIMEOUT)
+        next_time[target] = t
+
+    shown: Counter[str] = Counter()
+    for (t, src, msg), hold in zip(rows, holds):
+        kind = msg.get_type()
+        target = int(msg.target_system)
+        audit.checked += 1
+        audit.by_message[kind] = audit.by_message.get(kind, 0) + 1
+        found: list[tuple[str, str]] = []
+        if target not in members:
+            found.append(("target", f"addressed to system {target}" + (" (broadcast)" if target == 0 else
+                                                                       ", not a vehicle of the scenario")))
+        if kind == "SET_ATTITUDE_TARGET":
+            found += _attitude_findings(msg, audit)
+            step = None if box is None else _attitude_step(msg, hold, velocities.get(target), t)
+        else:
+            found += _position_target_findings(msg, audit)
+            step = None
+        if box is not None and any(k == "not_finite" for k, _ in found):
+            audit.geofence_unchecked += 1  # no displacement to judge
+        elif box is not None:
+            where = _position_at(tracks.get(target), t)
+            if kind == "SET_ATTITUDE_TARGET":
+                target_point = None if where is None or step is None else where + step
+            else:
+                target_point = _position_target_point(msg, hold, where, site, homes.get(target),
+                                                      _origin_at(origins.get(target), t))
+            if target_point is None or where is None:
+                audit.geofence_unchecked += 1
+            else:
+                reason = _outside(box, where, target_point)
+                if reason:
+                    found.append(("geofence", reason))
+        for k, reason in found:
+            audit.violations[k] += 1
+            if shown[k] < max_examples:
+                shown[k] += 1
+                audit.examples.append(SetpointViolation(t, src, target, kind, k, reason))
+    audit.examples.sort(key=lambda v: v.t)
+    return audit
+
+
+def _position_at(track: tuple[np.ndarray, np.ndarray] | None, t: float) -> np.ndarray | None:
+    """Where the fixes put the vehicle at ``t`` (None before its first fix)."""
+    if track is None or track[0].size == 0 or t < track[0][0]:
+        return None
+    return _interp(np.array([t]), *track)[0]
+
+
+def _origin_at(rows: list[tuple[float, tuple[float, float, float]]] | None, t: float) -> tuple[float, float, float] | None:
+    """The vehicle's last EKF origin (or home) reported before ``t``."""
+    best = None
+    for when, origin in rows or ():
+        if when <= t:
+            best = origin
+    return best
+
+
+def _finite_fields(msg: Any, names: Iterable[str]) -> list[str]:
+    bad = []
+    for name in names:
+        value = getattr(msg, name)
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if not all(math.isfinite(float(v)) for v in values):
+            bad.append(name)
+    return bad
+
+
+def _uses(mask: int, bits: int) -> bool:
+    """A field group counts as used unless all its ignore bits are set (ArduPilot ignores a group
+    once any bit is set; the audit is the stricter of the two)."""
+    return (mask & bits) != bits
+
+
+def _position_target_findings(msg: Any, audit: SetpointAudit) -> list[tuple[str, str]]:
+    mask = int(msg.type_mask)
+    names: list[str] = []
+    if _uses(mask, IGNORE_POSITION) and msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+        names += ["x", "y", "z"]
+    elif _uses(mask, IGNORE_POSITION):
+        names += ["alt"]
+    if _uses(mask, IGNORE_VELOCITY):
+        names += ["vx", "vy", "vz"]
+    if _uses(mask, IGNORE_ACCEL):
+        names += ["afx", "afy", "afz"]
+    if _uses(mask, IGNORE_YAW):
+        names.append("yaw")
+    if _uses(mask, IGNORE_YAW_RATE):
+        names.append("yaw_rate")
+    bad = _finite_fields(msg, names)
+    if bad:
+        return [("not_finite", f"{', '.join(bad)} not finite")]
+    out = []
+    if _uses(mask, IGNORE_VELOCITY):
+        speed = math.sqrt(msg.vx ** 2 + msg.vy ** 2 + msg.vz ** 2)
+        limit = audit.speed_limit
+        if limit is not None and speed > limit * (1 + 1e-6) + 1e-6:
+            out.append(("bounds", f"speed {speed:.3f} m/s above the bound {limit:g} m/s"))
+    return out
+
+
+def _attitude_euler(q: Sequence[float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a unit quaternion (w, x, y, z), MAVLink's body-to-NED ZYX."""
+    w, x, y, z = (float(c) for c in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _attitude_findings(msg: Any, audit: SetpointAudit) -> list[tuple[str, str]]:
+    mask = int(msg.type_mask)
+    names = []
+    if not mask & MAV.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        names.append("q")
+    if not mask & MAV.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
+        names.append("thrust")
+    for bit, name in ((MAV.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE, "body_roll_rate"),
+                      (MAV.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE, "body_pitch_rate"),
+                      (MAV.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE, "body_yaw_rate")):
+        if not mask & bit:
+            names.append(name)
+    bad = _finite_fields(msg, names)
+    if bad:
+        return [("not_finite", f"{', '.join(bad)} not finite")]
+    out = []
+    if "q" in names:
+        norm = math.sqrt(sum(float(c) ** 2 for c in msg.q))
+        if abs(norm - 1.0) > 1e-3:
+            out.append(("bounds", f"quaternion of norm {norm:.4f}, not a rotation"))
+        else:
+            roll, pitch, _ = _attitude_euler(msg.q)
+            for name, value, (lo, hi) in (("roll", roll, audit.roll_bounds), ("pitch", pitch, audit.pitch_bounds)):
+                if not lo - 1e-5 <= value <= hi + 1e-5:
+                    out.append(("bounds", f"{name} {math.degrees(value):.2f} deg outside "
+                                          f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg"))
+    if "thrust" in names and not 0.0 <= float(msg.thrust) <= 1.0:
+        out.append(("bounds", f"thrust {float(msg.thrust):g} outside [0, 1]"))
+    return out
+
+
+def _attitude_step(msg: Any, hold: float, velocity: tuple[np.ndarray, np.ndarray] | None, t: float) -> np.ndarray | None:
+    """How far (scenario frame) an attitude setpoint moves its vehicle while it acts."""
+    mask = int(msg.type_mask)
+    if velocity is None or velocity[0].size == 0 or mask & MAV.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        return None
+    norm = math.sqrt(sum(float(c) ** 2 for c in msg.q))
+    if abs(norm - 1.0) > 1e-3:
+        return None
+    k = int(np.searchsorted(velocity[0], t, side="right")) - 1
+    v = velocity[1][max(k, 0)]  # the velocity the vehicle last reported (fixes are stamped on arrival)
+    roll, pitch, yaw = _attitude_euler(msg.q)
+    # Thrust along body -z; level flight holds altitude, so the horizontal acceleration is
+    # g times the thrust axis' horizontal part over its vertical part.
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    up_n = -(cy * sp * cr + sy * sr)  # -(R e_z), north component
+    up_e = -(sy * sp * cr - cy * sr)
+    up_d = cp * cr
+    a_n, a_e = _GRAVITY * up_n / max(up_d, 1e-6), _GRAVITY * up_e / max(up_d, 1e-6)
+    thrust = 0.5 if mask & MAV.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else float(msg.thrust)
+    climb = (thrust - 0.5) * 2 * (_SPEED_UP if thrust >= 0.5 else _SPEED_DOWN)
+    step = np.array([v[0] * hold + 0.5 * a_e * hold ** 2, v[1] * hold + 0.5 * a_n * hold ** 2, climb * hold])
+    return step
+
+
+def _position_target_point(msg: Any, hold: float, where: np.ndarray | None, site: Site, home_alt: float | None,
+                           origin: tuple[float, float, float] | None) -> np.ndarray | None:
+    """The point (scenario frame) a SET_POSITION_TARGET_* takes its vehicle to while it acts, or None."""
+    mask = int(msg.type_mask)
+    frame = int(msg.coordinate_frame)
+    global_int = msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
+    if _uses(mask, IGNORE_POSITION):
+        if global_int:
+            lat, lon, alt = msg.lat_int * 1e-7, msg.lon_int * 1e-7, float(msg.alt)
+            if frame in (MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+                if home_alt is None:
+                    return None
+                alt += home_alt
+            elif frame not in (MAV.MAV_FRAME_GLOBAL_INT, MAV.MAV_FRAME_GLOBAL):
+                return None
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                return np.full(3, math.inf)  # nowhere on Earth: outside any fence
+            return site.from_geodetic(lat, lon, alt).reshape(3)
+        ned = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if frame == MAV.MAV_FRAME_LOCAL_NED:
+            if origin is None:
+                return None
+            lat, lon, alt = ned_offset_geodetic(ned, *origin)
+            return site.from_geodetic(lat, lon, alt).reshape(3)
+        if frame == MAV.MAV_FRAME_LOCAL_OFFSET_NED and where is not None:
+            return where + ned_to_enu(ned)
+        return None
+    if _uses(mask, IGNORE_VELOCITY):
+        if frame not in _VELOCITY_FRAMES or where is None:
+            return None
+        return where + ned_to_enu(np.array([msg.vx, msg.vy, msg.vz], dtype=float)) * hold
+    return where  # acceleration or yaw alone: no displacement the audit can judge
+
+
+def _outside(box: np.ndarray, start: np.ndarray, end: np.ndarray) -> str | None:
+    """Why moving from ``start`` to ``end`` leaves the box ``(3, 2)`` (or goes further out), or None."""
+    for axis, name in enumerate("xyz"):
+        lo, hi = box[axis]
+        if end[axis] > hi and end[axis] > start[axis]:
+            return f"takes it to {name} = {end[axis]:.2f} m, above the geofence's {hi:g} m"
+        if end[axis] < lo and end[axis] < start[axis]:
+            return f"takes it to {name} = {end[axis]:.2f} m, below the geofence's {lo:g} m"
+    return None
+
+
+def addressed_outside(flight: "FlightLog | str | os.PathLike[str]", systems: Sequence[int]) -> dict[int, dict[str, int]]:
+    """Messages a ground station of the log addressed to a system outside ``systems`` (a
+    non-zero ``target_system`` of another id), by target and message type: what a station that
+    drives only its scenario's vehicles never sends."""
+    if not isinstance(flight, FlightLog):
+        flight = load_flight(flight)
+    if flight.path is None:
+        raise ValueError("addressed_outside needs a FlightLog read from a file (load_flight)")
+    members = {int(s) for s in systems}
+    out: dict[int, Counter[str]] = defaultdict(Counter)
+    for _, msg in read_tlog(flight.path):
+        if msg.get_srcSystem() not in flight.gcs:
+            continue
+        target = getattr(msg, "target_system", None)
+        if target and int(target) not in members:
+            out[int(target)][msg.get_type()] += 1
+    return {k: dict(v) for k, v in sorted(out.items())}

@@ -1,8 +1,9 @@
 """``formation replay LOG``: what a .tlog shows, and the metrics recomputed from its telemetry.
 
 Mounted by ``gcs.cli`` as ``app.command("replay")(replay)``. Exit codes: 0 normally, 1 when a
-scenario is given and the telemetry shows two vehicles closer than its D_safe, 2 for bad input
-(a missing file, not a .tlog, a bad scenario: one ``error:`` line).
+scenario is given and the telemetry shows two vehicles closer than its D_safe, or a setpoint the
+ground station sent breaks the scenario's rules (:func:`gcs.flight_log.audit_setpoints`), 2 for
+bad input (a missing file, not a .tlog, a bad scenario: one ``error:`` line).
 """
 
 from __future__ import annotations
@@ -33,9 +34,13 @@ def replay(
     alone: the least separation of any two vehicles (which pair, when) and, with --scenario,
     D_safe breaches, time to formation and the final formation error.
 
-    Exit code 1 when --scenario is given and its D_safe was broken, 2 on bad input.
+    With --scenario, every setpoint a ground station sent is audited too: finite, addressed to
+    one of the scenario's vehicles, inside its input bounds and its geofence (state_bounds).
+
+    Exit code 1 when --scenario is given and its D_safe was broken or a setpoint broke a rule,
+    2 on bad input.
     """
-    from gcs.flight_log import flight_metrics, flight_summary, load_flight
+    from gcs.flight_log import audit_setpoints, flight_metrics, flight_summary, load_flight
 
     sc = None
     if scenario is not None:
@@ -44,16 +49,26 @@ def replay(
         sc = load_scenario(scenario)
     flight = load_flight(log)
     metrics = flight_metrics(flight, sc)
+    audit = audit_setpoints(flight, sc) if sc is not None else None
     if as_json:
-        typer.echo(json.dumps(flight_summary(flight, metrics) | {"scenario": sc.name if sc else None},
+        typer.echo(json.dumps(flight_summary(flight, metrics) | {"scenario": sc.name if sc else None,
+                                                                 "setpoint_audit": audit.to_dict() if audit else None},
                               indent=1, default=_json_default))
     else:
         _print_report(flight, metrics, sc)
+        if audit is not None:
+            _print_audit(audit)
+    failed = False
     if sc is not None and metrics.broke_d_safe:
         worst = min(metrics.breaches, key=lambda b: b.least)
         typer.echo(f"D_safe {metrics.d_safe:g} m broken {len(metrics.breaches)} time(s): least "
                    f"{worst.least:.3f} m between systems {worst.pair[0]} and {worst.pair[1]} at {worst.time:.2f} s",
                    err=True)
+        failed = True
+    if audit is not None and not audit.ok:
+        typer.echo(f"setpoint audit: {audit.describe()}", err=True)
+        failed = True
+    if failed:
         raise typer.Exit(1)
 
 
@@ -157,3 +172,26 @@ def _print_report(flight: "FlightLog", m: "FlightMetrics", sc: Any) -> None:
         say(f"    reached at {m.formation_time:.2f} s: {m.time_to_formation:.2f} s after the {m.start_reason} "
             f"({m.start_time:.2f} s); RMS slot error below {m.error_tolerance:g} m from then on")
     say(f"    final error: RMS {m.final_error_rms:.3f} m, max {m.final_error_max:.3f} m")
+
+
+def _print_audit(audit: Any) -> None:
+    from .common import stdout_console
+
+    out = stdout_console()
+    say = lambda text="": out.print(text, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
+    say()
+    say("Setpoints the ground station sent (finite, addressed to the scenario's vehicles, input bounds, geofence)")
+    say(f"  {audit.describe()}")
+    if audit.checked:
+        counts = ", ".join(f"{n} {k}" for k, n in audit.by_message.items())
+        bounds = f"speed <= {audit.speed_limit:g} m/s"
+        if audit.by_message.get("SET_ATTITUDE_TARGET"):
+            import math
+
+            bounds += (f", roll in [{math.degrees(audit.roll_bounds[0]):g}, {math.degrees(audit.roll_bounds[1]):g}] deg, "
+                       f"pitch in [{math.degrees(audit.pitch_bounds[0]):g}, {math.degrees(audit.pitch_bounds[1]):g}] deg")
+        fence = ("no geofence" if audit.state_bounds is None else
+                 "geofence " + " ".join(f"{a} [{lo:g}, {hi:g}]" for a, (lo, hi) in zip("xyz", audit.state_bounds)))
+        say(f"  {counts}; {bounds}; {fence}")
+    for v in audit.examples:
+        say(f"  {v.t:9.2f}  {v.sender} → {v.target}  {v.kind:10s}  {v.message}: {v.reason}")

@@ -8,12 +8,19 @@
 * ``sim``: the simulated vehicles alone.
 
 Exit codes: 0 the formation was reached with no D_safe breach; 1 not reached, a vehicle not
-ready or lost, or a breach; 2 bad input; 130 interrupted (the report is written all the same).
+ready or lost, or a breach; 2 bad input; 130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM.
+
+Interrupted, the ground station first does what ``--on-interrupt`` says: ``hold`` (zero
+velocity to every vehicle for half a second, then no more setpoints: they hover on their
+guided timeout) or ``land`` (LAND to every vehicle, then it waits until those it hears have
+disarmed; a second Ctrl-C stops the wait). The .tlog is flushed frame by frame as the run goes,
+and the report is written whatever ended the run (an interrupt, a failure, an internal error).
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -26,6 +33,11 @@ from gcs.errors import UserError
 from .common import make_output_folder, stdout_console
 
 DEFAULT_SCENARIO = "table10-line-to-circle-9"
+ON_INTERRUPT = ("hold", "land")
+LAND_TIMEOUT = 120.0
+"""Seconds (of the run's clock) an interrupted run waits for its vehicles to land and disarm."""
+HOLD_TIME = 0.5
+"""Seconds of zero-velocity setpoints an interrupted run sends before it goes silent."""
 
 
 def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float], max_horizons: Optional[int],
@@ -51,14 +63,61 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
                           min_vehicles=min_vehicles, discover_timeout=discover_timeout)
 
 
+def _check_on_interrupt(on_interrupt: str) -> str:
+    if on_interrupt not in ON_INTERRUPT:
+        raise UserError(f"--on-interrupt must be hold or land, got {on_interrupt!r}")
+    return on_interrupt
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, taken like Ctrl-C."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise _Terminated()
+
+
+def _after_interrupt(station, action: str) -> str:
+    """Hold or land the fleet once the operator interrupted the run; what was done, one phrase."""
+    from mavlink_bridge import commands
+    from mavlink_bridge.dialect import LAND
+
+    if action == "hold":
+        station.stop_all()
+        station.pump(HOLD_TIME)
+        station.stop_streaming()
+        station.event("interrupted: holding (zero velocity sent, then no more setpoints: the vehicles hover "
+                      "on their guided timeout)")
+        return "held"
+    station.stop_streaming()
+    station.tracker.pending.clear()  # nothing of the interrupted phase is sent again
+    now = station.clock.now()
+    for s in station.systems:
+        station.tracker.send(s, commands.set_mode(LAND), now)
+    station.event("interrupted: landing every vehicle (interrupt again to stop waiting)")
+    flying = lambda: [s for s in station.fleet.heard(station.clock.now()) if station.fleet.vehicles[s].armed]  # noqa: E731
+    try:
+        landed = station.wait_until(lambda: not flying(), LAND_TIMEOUT)
+    except KeyboardInterrupt:
+        station.event(f"interrupted again: stopped waiting; vehicles {', '.join(map(str, flying())) or 'none'} "
+                      "still armed (in LAND)")
+        return "landing (not awaited)"
+    if landed:
+        station.event("all vehicles landed and disarmed")
+        return "landed"
+    station.event(f"vehicles {', '.join(map(str, flying()))} still armed {LAND_TIMEOUT:g} s after LAND")
+    return "landing (not every vehicle disarmed)"
+
+
 def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
-         forward: Optional[str], context: dict, signing=None, before=None, after=None) -> int:
+         forward: Optional[str], context: dict, signing=None, before=None, after=None, on_interrupt: str = "hold") -> int:
     """Run the ground station on ``link_url`` and write every output; the exit code.
-    ``after()``, called once the link is closed, returns more entries for the report."""
-    from gcs.flight_log import flight_metrics, load_flight, setpoint_rates
+    ``after()``, called once the link is closed, returns more entries for the report;
+    ``on_interrupt``: ``hold`` or ``land`` the fleet on Ctrl-C or SIGTERM."""
+    from gcs.flight_log import addressed_outside, audit_setpoints, flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
-    from gcs.station.report import write_horizons_csv, write_report
+    from gcs.station.report import link_report, write_horizons_csv, write_report
     from mavlink_bridge.link import open_link
     from mavlink_bridge.tlog import TlogWriter
 
@@ -106,7 +165,13 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
 
     station = GroundStation(link, scenario, systems, clock=clock, options=options,
                             on_event=on_event_live, on_horizon=on_horizon_live)
-    interrupted = False
+    interrupted: str | None = None
+    crashed: BaseException | None = None
+    context = dict(context, on_interrupt=on_interrupt)
+    try:
+        old_term = signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread: SIGTERM stays as it was
+        old_term = None
     try:
         if before is not None:
             before(link)
@@ -119,25 +184,50 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
                 outcome = station.fly()
         else:
             outcome = station.fly()
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as exc:
+        interrupted = "SIGTERM" if isinstance(exc, _Terminated) else "SIGINT"
         outcome = station.outcome
-        outcome.failure = "interrupted by the operator"
-        station.stop_all()
+        try:
+            done = _after_interrupt(station, on_interrupt)
+        except KeyboardInterrupt:  # again, while holding: the report still gets written
+            done = f"{on_interrupt} cut short by a second interrupt"
+        except Exception as inner:  # the report matters more than the landing's bookkeeping
+            done = f"{on_interrupt} failed: {inner!r}"
+        outcome.failure = f"interrupted ({interrupted}): {done}"
+        context["interrupted"] = {"signal": interrupted, "action": on_interrupt, "result": done}
+    except Exception as exc:  # a bug: hold the fleet, write the report, then let it be seen
+        crashed = exc
+        outcome = station.outcome
+        outcome.failure = f"internal error: {type(exc).__name__}: {exc}"
+        try:
+            station.stop_all()
+            station.stop_streaming()
+        except Exception:
+            pass
     finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         link.close()
         tlog.close()
     extra = after() if after is not None else {}
-    metrics = None
-    if tlog_path.exists():
-        flight = load_flight(tlog_path)
-        m = flight_metrics(flight, scenario=scenario, systems=systems)
-        metrics = m.to_dict()
-        metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
+    metrics = audit = addressed = None
+    if tlog_path.exists() and tlog_path.stat().st_size > 0:
+        try:
+            flight = load_flight(tlog_path)
+        except UserError as exc:  # nothing decodable yet: the report says so
+            context["tlog_error"] = str(exc)
+        else:
+            m = flight_metrics(flight, scenario=scenario, systems=systems)
+            metrics = m.to_dict()
+            metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
+            audit = audit_setpoints(flight, scenario, systems)
+            addressed = addressed_outside(flight, systems)
+    link_counts = link_report(link, systems, getattr(station.fleet, "ignored", None), addressed)
     context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
                    encoder=options.encoder, link=link_url, commands=dict(station.tracker.counts), **extra)
     write_horizons_csv(outcome.rows, folder / "horizons.csv")
-    data = write_report(folder, outcome, context, metrics)
+    data = write_report(folder, outcome, context, metrics, link=link_counts,
+                        audit=audit.to_dict() if audit is not None else None)
     try:
         from gcs.station.figures import write_flight_figures
 
@@ -162,8 +252,18 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
             f"{d} {relay[d]['received']} datagrams, {100 * relay[d]['loss_rate']:.1f} % dropped, "
             f"{relay[d]['duplicated']} duplicated, {relay[d]['out_of_order']} out of order" for d in ("up", "down"))
             + f"; commands {_commands(context['commands'])}", highlight=False)
+    if audit is not None and not audit.ok:
+        err(f"SETPOINT AUDIT (from the tlog): {audit.describe()}", err=True)
+        for v in audit.examples[:10]:
+            err(f"  {v.t:.2f} s {v.message} to {v.target}: {v.kind}: {v.reason}", err=True)
+    note = _link_note(link_counts)
+    if note:
+        console.print(f"link: {note}", highlight=False)
+    if crashed is not None:
+        raise crashed
     if interrupted:
-        return 130
+        err(f"error: {outcome.failure}", err=True)
+        return 143 if interrupted == "SIGTERM" else 130
     if outcome.failure:
         err(f"error: {outcome.failure}", err=True)
         return 1
@@ -180,6 +280,20 @@ def _signing(key_file: Optional[Path]):
 
 def _m(x) -> str:
     return "n/a" if x is None else f"{x:.3f}"
+
+
+def _link_note(k: dict) -> str:
+    """What the link met that was not the scenario's traffic, one line ('' when nothing)."""
+    parts = [f"{k[key]} {what}" for key, what in (("bad", "bad stretch(es)"), ("truncated", "cut frame(s)"),
+                                                  ("unknown", "unknown message id(s)"), ("send_errors", "send error(s)"))
+             if k.get(key)]
+    foreign = k.get("foreign_systems") or {}
+    if foreign:
+        parts.append("systems outside the scenario " + ", ".join(f"{s} ({n} messages)" for s, n in foreign.items())
+                     + " ignored")
+    if k.get("sent_to_foreign"):
+        parts.append(f"MESSAGES SENT TO SYSTEMS OUTSIDE THE SCENARIO: {k['sent_to_foreign']}")
+    return "; ".join(parts)
 
 
 def _commands(counts: dict) -> str:
@@ -228,6 +342,7 @@ def run(
     uplink: Optional[str] = typer.Option(None, "--uplink", help="Station → vehicles only, e.g. loss=0.3,jitter=0.05 (over the options above)."),
     downlink: Optional[str] = typer.Option(None, "--downlink", help="Vehicles → station only, e.g. loss=0.1,duplicate=0.05."),
     link_seed: Optional[int] = typer.Option(None, "--link-seed", show_default="the scenario's seed", help="Seed of the lossy link's draws."),
+    on_interrupt: str = typer.Option("hold", "--on-interrupt", help="On Ctrl-C or SIGTERM: hold (zero velocity, then silence: they hover) or land every vehicle; the report is written either way."),
 ) -> None:
     """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case).
     With any --loss/--delay/--jitter/--duplicate/--reorder/--uplink/--downlink, a lossy link
@@ -238,8 +353,9 @@ def run(
     from mavlink_bridge.link import Link
 
     sc = load_scenario(scenario)
-    link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
+    on_interrupt = _check_on_interrupt(on_interrupt)
     options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
+    link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
     folder = out if out is not None else Path("results") / f"run-{sc.name}"
     make_output_folder(folder)
     if not 0 <= port <= 65535:
@@ -274,7 +390,7 @@ def run(
 
     try:
         code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, signing,
-                    before=start_vehicles, after=stop_relay)
+                    before=start_vehicles, after=stop_relay, on_interrupt=on_interrupt)
     finally:
         if vehicles is not None:
             vehicles.stop()
@@ -302,6 +418,7 @@ def connect(
     forward: Optional[str] = typer.Option(None, "--forward", help="Copy all traffic to this udpout:HOST:PORT."),
     signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing: a file (mode 600) with the shared passphrase or 64 hex digits; unsigned input is then refused."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only the final line (and safety events)."),
+    on_interrupt: str = typer.Option("hold", "--on-interrupt", help="On Ctrl-C or SIGTERM: hold (zero velocity, then silence: they hover) or land every vehicle; the report is written either way."),
 ) -> None:
     """The ground station alone, against vehicles already running (ours, ArduPilot SITL, real copters)."""
     from gcs.scenario import load_scenario
@@ -310,6 +427,7 @@ def connect(
     sc = load_scenario(scenario)
     for url in urls:
         parse_url(url)
+    on_interrupt = _check_on_interrupt(on_interrupt)
     options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage,
                        lost_after=lost_after, min_vehicles=min_vehicles, discover_timeout=discover_timeout)
     systems = _parse_sysids(sysids, sc.n_vehicles)
@@ -318,7 +436,7 @@ def connect(
     signing = _signing(signing_key_file)
     context = {"scenario": sc.name, "command": "connect", "vehicles": " ".join(urls),
                "signing": "required" if signing else "off"}
-    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context, signing)
+    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context, signing, on_interrupt=on_interrupt)
     if code:
         raise typer.Exit(code)
 
