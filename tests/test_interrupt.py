@@ -208,3 +208,15 @@ def test_ctrl_c_with_hold_sends_zero_velocity_then_nothing_and_writes_the_report
         assert zeros and zeros[-1] - zeros[0] >= 0.3, (s, zeros)
         beats = [m for t, m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == s]
         assert beats[-1].custom_mode == GUIDED and beats[-1].base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_a_bad_on_interrupt_is_one_error_line(tmp_path, monkeypatch, capsys) -> None:
+    from gcs.cli import main
+
+    for command in (["run", str(small_scenario(tmp_path))], ["connect", "udpin:127.0.0.1:0", "--scenario", str(small_scenario(tmp_path))]):
+        monkeypatch.setattr(sys, "argv", ["formation", *command, "--out", str(tmp_path / "x"), "--on-interrupt", "fly"])
+        with pytest.raises(SystemExit) as exc:
+            main()
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert err.strip() == "error: --on-interrupt must be hold or land, got 'fly'"
