@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import select
+import socket
 import threading
 import time
 from collections import Counter
@@ -45,7 +46,15 @@ DEFAULT_ARM_DELAY = 8.0
 """Simulated seconds before a vehicle can arm (SITL's EKF takes about 40; 8 keeps a user waiting less)."""
 AUTOPILOT_RATE = 50.0
 MAX_LAG = 1.0  # simulated seconds the loop may fall behind before it stops trying to catch up
-RECEIVE_BATCH = 64  # datagrams read from one vehicle's socket per receive (a flood waits in the kernel)
+RECEIVE_BATCH = 16  # datagrams read from one vehicle's socket at a time, vehicles taken in turn
+RECEIVE_BUDGET = 0.002
+"""Wall seconds one receive may spend reading and handling (ArduPilot's update_receive has a
+time budget too): under a flood the loop keeps its physics, autopilot and telemetry schedule and
+the kernel drops what the sockets cannot hold."""
+VEHICLE_RECEIVE_BUFFER = 256 * 1024
+"""Bytes of receive buffer per vehicle socket (a few hundred datagrams; Linux's default size): a
+ground station sends a vehicle tens of datagrams a second, and a flood queued behind a bigger
+buffer would delay its commands by seconds (a serial port's buffer is smaller still)."""
 LINK_COUNTS = ("bad", "truncated", "unknown")
 SIGNING_REFUSALS = ("unsigned", "bad_signature", "replay", "stale")
 
@@ -134,6 +143,7 @@ class SimulatedFleet:
                 sysid = self.sysid_base + k
                 out_port = port + k * self.out_port_step
                 link = Link(f"udpout:{host}:{out_port}", system=sysid, component=1, signing=self.signing)
+                link.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, VEHICLE_RECEIVE_BUFFER)
                 self.links.append(link)
                 lhost, lport = link.local_address
                 self.vehicles.append(VehicleInfo(sysid, lhost, lport, host, out_port, home))
@@ -218,6 +228,20 @@ class SimulatedFleet:
                 out.append(dict(counts))
         return out
 
+    def vehicle_state(self, k: int) -> dict[str, Any]:
+        """Vehicle ``k``'s autopilot state, taken together: mode, armed, landed, guided sub-mode and
+        targets, the controller's kind, modes and targets, yaw behaviour, parameters and message
+        intervals (what bad input must never change)."""
+        with self._lock:
+            ap, c = self.autopilots[k], self.ctl
+            return {"mode": ap.mode, "armed": ap.armed, "land_complete": ap.land_complete, "guided": ap.g_sub,
+                    "g_pos": ap.g_pos.copy(), "g_vel": ap.g_vel.copy(), "g_acc": ap.g_acc.copy(),
+                    "kind": int(c.kind[k]), "h_mode": int(c.h_mode[k]), "v_mode": int(c.v_mode[k]),
+                    "t_pos": c.t_pos[k].copy(), "t_vel": c.t_vel[k].copy(), "t_acc": c.t_acc[k].copy(),
+                    "yaw_mode": int(c.yaw_mode[k]), "yaw_goal": float(c.yaw_goal[k]),
+                    "params": {n: ap.params[n] for n in ap.params.names},
+                    "intervals": dict(ap.telemetry.interval), "internal_errors": ap.internal_errors}
+
     def snapshot(self) -> dict[str, np.ndarray | float]:
         """Simulated time, true positions, velocities and attitudes, taken together."""
         with self._lock:
@@ -272,23 +296,37 @@ class SimulatedFleet:
             self._receive(socks, by_fd, min(wait, 0.02))
 
     def _receive(self, socks: list, by_fd: dict[int, int], timeout: float) -> None:
+        """Read and handle what has arrived, a few datagrams per vehicle in turn, for at most
+        :data:`RECEIVE_BUDGET` wall seconds (waiting up to ``timeout`` for the first)."""
         try:
             ready, _, _ = select.select(socks, [], [], max(timeout, 0.0))
         except (OSError, ValueError):
             return
-        for sock in ready:
-            k = by_fd[sock.fileno()]
-            msgs = self.links[k].recv(0.0, RECEIVE_BATCH)
-            if msgs:
-                with self._lock:
-                    ap = self.autopilots[k]
-                    for msg in msgs:
-                        try:
-                            ap.handle(msg, self.t)
-                        except Exception as exc:  # one bad message must not stop the fleet
-                            ap.counts["handler_error"] += 1
-                            if len(self.handler_errors) < 10:
-                                self.handler_errors.append(f"vehicle {ap.sysid} {msg.get_type()}: {exc!r}")
+        deadline = time.perf_counter() + RECEIVE_BUDGET
+        while ready:
+            busy = []
+            for sock in ready:
+                k = by_fd[sock.fileno()]
+                link = self.links[k]
+                before = link.stats["datagrams_in"]
+                msgs = link.recv(0.0, RECEIVE_BATCH)
+                if link.stats["datagrams_in"] - before >= RECEIVE_BATCH:
+                    busy.append(sock)  # more may be waiting
+                if msgs:
+                    with self._lock:
+                        self._handle(self.autopilots[k], msgs)
+                if time.perf_counter() > deadline:
+                    return
+            ready = busy
+
+    def _handle(self, ap: Autopilot, msgs: list) -> None:
+        for msg in msgs:
+            try:
+                ap.handle(msg, self.t)
+            except Exception as exc:  # one bad message must not stop the fleet
+                ap.counts["handler_error"] += 1
+                if len(self.handler_errors) < 10:
+                    self.handler_errors.append(f"vehicle {ap.sysid} {msg.get_type()}: {exc!r}")
 
 
 def _wind_params(wind: tuple[float, float, float]) -> dict[str, float]:
