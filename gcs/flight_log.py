@@ -766,6 +766,9 @@ class SetpointAudit:
     pitch_bounds: tuple[float, float] | None = None
     state_bounds: list[list[float]] | None = None
     """The geofence (x, y, z rows of [min, max], scenario frame); None: no geofence to check."""
+    sent_outside: dict[int, dict[str, int]] = field(default_factory=dict)
+    """Every message (setpoint or not) a ground station addressed to a system outside the
+    scenario, by target and type (:func:`addressed_outside`)."""
     geofence_unchecked: int = 0
     """Setpoints whose effect on the position could not be judged (a non-finite field, no fix of
     the vehicle yet, a body frame, terrain altitude, a local position with no origin in the log)."""
@@ -840,19 +843,27 @@ def audit_setpoints(flight: "FlightLog | str | os.PathLike[str]", scenario: Any,
     # The setpoints in time order, each with how long it acts (until the next one to its target).
     rows: list[tuple[float, int, Any]] = []
     origins: dict[int, list[tuple[float, tuple[float, float, float]]]] = defaultdict(list)
-    reported: dict[int, list[tuple[float, np.ndarray]]] = defaultdict(list)  # the velocity each fix reports
+    reported: dict[int, list[tuple[float, int, int, int]]] = defaultdict(list)  # the velocity each fix reports
+    outside: dict[int, Counter[str]] = defaultdict(Counter)
     for t, msg in read_tlog(flight.path):
         kind = msg.get_type()
         src = msg.get_srcSystem()
-        if (kind == "GLOBAL_POSITION_INT" and src not in flight.gcs and msg.get_srcComponent() == AUTOPILOT_COMPONENT
-                and (msg.lat or msg.lon)):
-            reported[src].append((t - flight.t0, ned_to_enu(np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 0.01)))
-        elif kind in ("GPS_GLOBAL_ORIGIN", "HOME_POSITION") and src not in flight.gcs:
+        if src in flight.gcs:
+            target = getattr(msg, "target_system", None)
+            if target and int(target) not in members:
+                outside[int(target)][kind] += 1
+            if kind in SETPOINT_TYPES:
+                rows.append((t - flight.t0, src, msg))
+        elif kind == "GLOBAL_POSITION_INT" and msg.get_srcComponent() == AUTOPILOT_COMPONENT and (msg.lat or msg.lon):
+            reported[src].append((t - flight.t0, msg.vx, msg.vy, msg.vz))
+        elif kind in ("GPS_GLOBAL_ORIGIN", "HOME_POSITION"):
             origins[src].append((t - flight.t0, (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)))
-        elif kind in SETPOINT_TYPES and src in flight.gcs:
-            rows.append((t - flight.t0, src, msg))
+    audit.sent_outside = {k: dict(v) for k, v in sorted(outside.items())}
     rows.sort(key=lambda r: r[0])
-    velocities = {s: (np.array([t for t, _ in v]), np.array([x for _, x in v])) for s, v in reported.items()}
+    velocities = {}
+    for s, v in reported.items():
+        a = np.array(v, dtype=float)
+        velocities[s] = (a[:, 0], ned_to_enu(a[:, 1:] * 0.01))
     next_time: dict[int, float] = {}
     holds = [0.0] * len(rows)
     for k in range(len(rows) - 1, -1, -1):

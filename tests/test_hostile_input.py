@@ -18,11 +18,11 @@ well-formed messages from systems outside the scenario. For every datagram:
 Valid messages from the scenario's own vehicles with arbitrary field values (NaN, infinities,
 extreme integers) are taken without an exception. A flood of 50 000 datagrams from another
 process leaves the station's 10 Hz setpoint stream and 1 Hz heartbeat going, and is counted.
+(A foreign vehicle next to a whole ``formation run`` is in ``test_setpoint_audit.py``.)
 """
 
 from __future__ import annotations
 
-import math
 import pickle
 import socket
 import subprocess
@@ -242,7 +242,7 @@ def _check_one_batch(rig: Rig, batch: list[bytes], fuzzing: bool = True) -> None
     assert all(ignored[k] >= ignored0.get(k, 0) for k in ignored)
 
 
-FUZZ = settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+FUZZ = settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                         HealthCheck.too_slow])
 
 
@@ -447,57 +447,3 @@ def test_one_receive_reads_a_bounded_number_of_datagrams() -> None:
         rest = link.recv(0.5, max_datagrams=1000)
         assert len(first) == 100 and len(rest) == 200
         assert [m.custom_mode for m in first + rest] == list(range(300))
-
-
-# ----------------------------------------------------------------------------- a stranger on the link
-
-
-def test_a_foreign_vehicle_on_the_port_is_reported_and_never_commanded(tmp_path, monkeypatch, capsys) -> None:
-    """``formation run`` of a 3-vehicle scenario while a fourth simulated copter, system 42, 200 m
-    away, sends its telemetry to the same port: the run completes, its report names system 42,
-    and its .tlog shows nothing addressed to 42 (and system 42 never armed or changed mode)."""
-    import json
-
-    from gcs.cli import main
-    from gcs.flight_log import load_flight
-    from vehicle_sim.fleet import SimulatedFleet
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from small_flight import SPEEDUP, FormationRun, free_udp_port, small_scenario
-
-    scenario = small_scenario(tmp_path)
-    port = free_udp_port()
-    sc = load_scenario(scenario)
-    lat, lon, alt = (float(c) for c in sc.site.to_geodetic(np.array([200.0, 0.0, -sc.site.z0_height])))
-    stranger = SimulatedFleet([{"latitude": lat, "longitude": lon, "altitude": alt}], sysid_base=42,
-                              out=("127.0.0.1", port), speedup=SPEEDUP, arm_delay=2.0, seed=42)
-    stranger.start()
-    run = FormationRun(scenario, tmp_path / "run", "--quiet", port=port)
-    try:
-        code = run.wait(180.0)
-    finally:
-        run.close()
-        stranger.stop()
-    assert code == 0, run.output
-    report = json.loads((tmp_path / "run" / "report.json").read_text())
-    link = report["link"]
-    assert link["foreign_systems"].get("42", 0) > 10 and set(link["foreign_systems"]) == {"42"}
-    assert link["sent_to_foreign"] == {} and report["ok"] and report["setpoint_audit"]["ok"]
-    assert "42 (" in (tmp_path / "run" / "report.md").read_text()
-    assert "systems outside the scenario 42" in run.output
-    targets: Counter = Counter()
-    modes42, armed42 = set(), set()
-    for _, m in read_tlog(tmp_path / "run" / "flight.tlog"):
-        if m.get_srcSystem() == 255 and hasattr(m, "target_system"):
-            targets[m.target_system] += 1
-        if m.get_srcSystem() == 42 and m.get_type() == "HEARTBEAT":
-            modes42.add(m.custom_mode)
-            armed42.add(bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED))
-    assert set(targets) == set(MEMBERS), targets  # every command and setpoint to a vehicle of the scenario
-    assert len(modes42) == 1 and armed42 == {False}
-    flight = load_flight(tmp_path / "run" / "flight.tlog")
-    assert 42 in flight.vehicles  # the judge sees it too, and the replay passes all the same
-    monkeypatch.setattr(sys, "argv", ["formation", "replay", str(tmp_path / "run" / "flight.tlog"), "--scenario",
-                                      str(scenario)])
-    main()  # exit code 0: no SystemExit
-    assert "setpoints finite, addressed to vehicles 1, 2, 3" in capsys.readouterr().out

@@ -5,7 +5,8 @@ controller's input bounds and inside the scenario's geofence (``state_bounds``).
 Synthetic logs (a ground station and three vehicles whose fixes put them where each case
 needs) hold one setpoint of each kind of fault; the audit must name exactly that fault, and
 ``formation replay --scenario`` must exit 1 for it (0 for a clean log). A real ``formation run``
-with the attitude encoder passes the audit, in its report and in ``formation replay``.
+with the attitude encoder passes the audit, in its report and in ``formation replay``, with a
+stranger (a simulated copter of system 42) on its port that it reports and never addresses.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import json
 import math
 import sys
 import tomllib
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +27,10 @@ from gcs.scenario import scenario_from_dict
 from mavlink_bridge.dialect import GUIDED, MASK_POSITION, MASK_VELOCITY_YAW_RATE, MAV, new_codec
 from mavlink_bridge.frames import enu_to_ned
 from mavlink_bridge.setpoints import ATTITUDE_IGNORE_RATES, euler_to_quaternion
-from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.tlog import TlogWriter, read_tlog
 
 sys.path.insert(0, str(Path(__file__).parent))
-from small_flight import SMALL_TOML, FormationRun, small_scenario  # noqa: E402
+from small_flight import SMALL_TOML, SPEEDUP, FormationRun, free_udp_port, small_scenario  # noqa: E402
 
 SC = scenario_from_dict(tomllib.loads(SMALL_TOML))
 BOX = np.asarray(SC.controller.state_bounds)  # x, y in [-30, 30], z in [-10, 20]
@@ -191,18 +193,48 @@ def test_replay_reports_the_audit_and_exits_one_when_it_fails(tmp_path, monkeypa
         "not_finite": 1, "target": 1, "bounds": 1, "geofence": 0}
 
 
-def test_a_real_run_with_the_attitude_encoder_passes_the_audit(tmp_path, monkeypatch, capsys) -> None:
+def test_a_real_run_passes_the_audit_and_never_addresses_a_stranger_on_its_port(tmp_path, monkeypatch, capsys) -> None:
+    """``formation run`` (attitude encoder) while a fourth simulated copter, system 42, 200 m
+    away, sends its telemetry to the same port: the run completes; its report names system 42
+    and passes the audit; its .tlog shows every message the station addressed going to systems
+    1-3, and system 42 never armed or changed mode; ``formation replay --scenario`` passes."""
+    from vehicle_sim.fleet import SimulatedFleet
+
     scenario = small_scenario(tmp_path)
-    run = FormationRun(scenario, tmp_path / "run", "--encoder", "attitude", "--quiet")
+    port = free_udp_port()
+    lat, lon, alt = (float(c) for c in SC.site.to_geodetic(np.array([200.0, 0.0, -SC.site.z0_height])))
+    stranger = SimulatedFleet([{"latitude": lat, "longitude": lon, "altitude": alt}], sysid_base=42,
+                              out=("127.0.0.1", port), speedup=SPEEDUP, arm_delay=2.0, seed=42)
+    stranger.start()
+    run = FormationRun(scenario, tmp_path / "run", "--encoder", "attitude", "--quiet", port=port)
     try:
         code = run.wait(180.0)
     finally:
         run.close()
+        stranger.stop()
     assert code == 0, run.output
-    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    folder = tmp_path / "run"
+    report = json.loads((folder / "report.json").read_text())
     audit = report["setpoint_audit"]
-    assert audit["ok"] and audit["by_message"]["SET_ATTITUDE_TARGET"] > 100 and audit["geofence_unchecked"] == 0
-    assert "setpoint audit (.tlog): all" in (tmp_path / "run" / "report.md").read_text()
-    code, out, err = _replay([str(tmp_path / "run" / "flight.tlog"), "--scenario", str(scenario)], monkeypatch, capsys)
+    assert report["ok"] and audit["ok"] and audit["geofence_unchecked"] == 0
+    assert audit["by_message"] == {"SET_ATTITUDE_TARGET": audit["checked"]} and audit["checked"] > 100
+    link = report["link"]
+    assert set(link["foreign_systems"]) == {"42"} and link["foreign_systems"]["42"] > 10
+    assert link["sent_to_foreign"] == {} and audit["sent_outside"] == {}
+    md = (folder / "report.md").read_text()
+    assert "setpoint audit (.tlog): all" in md and "42 (" in md
+    assert "systems outside the scenario 42" in run.output
+    targets: Counter = Counter()
+    modes42, armed42 = set(), set()
+    for _, m in read_tlog(folder / "flight.tlog"):
+        if m.get_srcSystem() == 255 and hasattr(m, "target_system"):
+            targets[m.target_system] += 1
+        if m.get_srcSystem() == 42 and m.get_type() == "HEARTBEAT":
+            modes42.add(m.custom_mode)
+            armed42.add(bool(m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED))
+    assert set(targets) == {1, 2, 3}, targets  # every command, request and setpoint
+    assert len(modes42) == 1 and armed42 == {False}
+    assert 42 in load_flight(folder / "flight.tlog").vehicles  # the judge sees it, and passes the run all the same
+    code, out, err = _replay([str(folder / "flight.tlog"), "--scenario", str(scenario)], monkeypatch, capsys)
     assert code == 0, err
-    assert f"all {audit['checked']} setpoints finite" in out
+    assert f"all {audit['checked']} setpoints finite, addressed to vehicles 1, 2, 3" in out

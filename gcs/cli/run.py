@@ -114,7 +114,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
     """Run the ground station on ``link_url`` and write every output; the exit code.
     ``after()``, called once the link is closed, returns more entries for the report;
     ``on_interrupt``: ``hold`` or ``land`` the fleet on Ctrl-C or SIGTERM."""
-    from gcs.flight_log import addressed_outside, audit_setpoints, flight_metrics, load_flight, setpoint_rates
+    from gcs.flight_log import audit_setpoints, flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
     from gcs.station.report import link_report, write_horizons_csv, write_report
@@ -193,7 +193,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
             done = f"{on_interrupt} cut short by a second interrupt"
         except Exception as inner:  # the report matters more than the landing's bookkeeping
             done = f"{on_interrupt} failed: {inner!r}"
-        outcome.failure = f"interrupted ({interrupted}): {done}"
+        outcome.failure = f"interrupted by the operator ({interrupted}): {done}"
         context["interrupted"] = {"signal": interrupted, "action": on_interrupt, "result": done}
     except Exception as exc:  # a bug: hold the fleet, write the report, then let it be seen
         crashed = exc
@@ -221,7 +221,7 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
             metrics = m.to_dict()
             metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
             audit = audit_setpoints(flight, scenario, systems)
-            addressed = addressed_outside(flight, systems)
+            addressed = audit.sent_outside
     link_counts = link_report(link, systems, getattr(station.fleet, "ignored", None), addressed)
     context = dict(context, d_safe=scenario.controller.d_safe, systems=systems, speedup=speedup,
                    encoder=options.encoder, link=link_url, commands=dict(station.tracker.counts), **extra)
