@@ -164,3 +164,34 @@ def test_over_a_jittery_link_fixes_are_kept_in_measurement_order_and_dated_by_th
     assert np.mean(true_ages) > 0.08
     assert abs(float(np.mean(errors))) < 0.4 * float(np.mean(true_ages))
     assert float(np.max(np.abs(errors))) < 0.2  # half the jitter
+
+
+# ------------------------------------------------------------------ impossible telemetry
+def test_an_impossible_jump_is_flagged_and_not_used() -> None:
+    fleet = FleetState([1], SITE)
+    fleet.update(fix(10.0, 0.0, ve=5.0), T0)
+    fleet.update(fix(10.1, 0.5, ve=5.0), T0 + 0.1)
+    assert fleet.update(fix(10.2, 40.0, ve=5.0), T0 + 0.2) is None  # 39.5 m in 0.1 s
+    v = fleet.vehicles[1]
+    assert v.position[0] == pytest.approx(0.5, abs=1e-3) and v.implausible_fixes == 1
+    assert fleet.flags and "impossible fix (a jump of 39.5 m in 0.10 s)" in fleet.flags[-1][2]
+    assert fleet.update(fix(10.3, 1.5, ve=5.0), T0 + 0.3) is not None  # back on track: taken
+
+
+def test_a_speed_no_copter_makes_and_non_finite_fixes_are_not_used() -> None:
+    fleet = FleetState([1], SITE)
+    fleet.update(fix(10.0, 0.0), T0)
+    assert fleet.update(fix(10.1, 0.0, ve=200.0), T0 + 0.1) is None
+    nan = GlobalPosition(1, 10.2, float("nan"), SITE.longitude, SITE.altitude, 0.0, (0.0, 0.0, 0.0), None)
+    assert fleet.update(nan, T0 + 0.2) is None
+    v = fleet.vehicles[1]
+    assert v.implausible_fixes == 2 and np.all(np.isfinite(v.position)) and v.position[0] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_a_jump_confirmed_by_consistent_fixes_is_believed_and_said() -> None:
+    fleet = FleetState([1], SITE)
+    fleet.update(fix(10.0, 0.0), T0)
+    taken = [fleet.update(fix(10.1 + 0.1 * k, 100.0 + 0.1 * k, ve=1.0), T0 + 0.1 + 0.1 * k) is not None for k in range(6)]
+    assert taken == [False, False, False, False, True, True]  # CONFIRM = 5 in a row
+    assert fleet.vehicles[1].position[0] == pytest.approx(100.5, abs=1e-3)
+    assert "taken as its position" in fleet.flags[-1][2]

@@ -30,7 +30,7 @@ def nine_uav_flight(request, tmp_path_factory):
     (SET_ATTITUDE_TARGET from the station's inner velocity loop)."""
     out = tmp_path_factory.mktemp(f"run-nine-{request.param}")
     cmd = [sys.executable, "-m", "gcs.cli", "run", NINE, "--out", str(out), "--speedup", str(SPEEDUP),
-           "--port", "0", "--arm-delay", "3", "--quiet", "--encoder", request.param]
+           "--port", "0", "--arm-delay", "3", "--quiet", "--encoder", request.param, "--max-horizons", "60"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     out.joinpath("encoder").write_text(request.param)
     return out, proc

@@ -34,6 +34,12 @@ OFFSET_WINDOW = 1.0
 """Seconds of fixes over which the clock offset is the least receive-minus-boot time."""
 REBOOT_GAP = 10.0
 """A ``time_boot`` this many seconds behind the last fix kept means the vehicle rebooted."""
+MAX_SPEED = 30.0
+"""m/s: a fix implying a faster move from the last one kept (or reporting a faster velocity) is
+impossible for a multirotor of this kind (the Table 11 bound is 15 m/s) and is not used."""
+CONFIRM = 5
+"""Consecutive fixes, consistent with one another, that make a jump believed after all (the
+vehicle really is elsewhere: a GPS glitch resolved, a vehicle carried by hand)."""
 TEXT_REPEAT = 0.5
 """Seconds within which the same STATUSTEXT again is a duplicate, not a new message."""
 
@@ -90,7 +96,11 @@ class VehicleState:
     stale_fixes: int = 0
     """Fixes ignored: not newer than the one kept (late, duplicated or reordered on the link)."""
     reboots: int = 0
+    implausible_fixes: int = 0
+    """Fixes ignored as impossible: a jump or a speed no copter of this kind can make, or not finite."""
     params: dict[str, float] = field(default_factory=dict)
+    _jump: tuple[np.ndarray, float, int] | None = field(default=None, repr=False)
+    """A run of fixes elsewhere: (last position, its time_boot, how many in a row)."""
     clock: ClockOffset = field(default_factory=ClockOffset, repr=False)
 
     @property
@@ -116,6 +126,8 @@ class FleetState:
         self.site = site
         self.lost_after = float(lost_after)
         self.vehicles = {s: VehicleState(s) for s in self.systems}
+        self.flags: list[tuple[float, int, str]] = []
+        """(time, system, what) of every fix set aside as impossible; the mission reports them."""
         self.ignored: dict[int, int] = {}
         """Messages from systems not in the scenario, by system id."""
 
@@ -157,13 +169,52 @@ class FleetState:
                 return False
             v.reboots += 1  # its boot clock started again: so does the offset
             v.clock.reset()
+        position = self.site.from_geodetic(record.latitude, record.longitude, record.altitude)
+        velocity = ned_to_enu(np.asarray(record.velocity_ned))
+        if not self._plausible(v, position, velocity, boot, now):
+            return False
         offset = v.clock.add(now, boot)
-        v.position = self.site.from_geodetic(record.latitude, record.longitude, record.altitude)
-        v.velocity = ned_to_enu(np.asarray(record.velocity_ned))
+        v.position, v.velocity = position, velocity
         v.time_boot, v.fix_time, v.fix_received = boot, boot + offset, now
         v.relative_altitude = record.relative_altitude
         v.fixes += 1
         return True
+
+    def _plausible(self, v: VehicleState, position: np.ndarray, velocity: np.ndarray, boot: float, now: float) -> bool:
+        """Whether a fix can be true given the last one kept; a run of :data:`CONFIRM` fixes
+        that agree with one another is believed even so (and said)."""
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+            v.implausible_fixes += 1
+            self.flags.append((now, v.system, "a fix that is not finite: ignored"))
+            return False
+        speed = float(np.linalg.norm(velocity))
+        if v.position is None or v.time_boot is None:
+            return speed <= MAX_SPEED or self._reject(v, now, f"a reported speed of {speed:.0f} m/s")
+        # Time between the two fixes on the vehicle's clock; across a reboot, on ours.
+        dt = max(boot - v.time_boot if boot > v.time_boot else now - (v.fix_received or now), 1e-3)
+        jump = float(np.linalg.norm(position - v.position))
+        if speed <= MAX_SPEED and jump <= MAX_SPEED * dt + 0.5:
+            v._jump = None
+            return True
+        if v._jump is not None:
+            last, last_boot, count = v._jump
+            if float(np.linalg.norm(position - last)) <= MAX_SPEED * max(boot - last_boot, 1e-3) + 0.5 and speed <= MAX_SPEED:
+                v._jump = (position, boot, count + 1)
+                if count + 1 >= CONFIRM:
+                    v._jump = None
+                    self.flags.append((now, v.system, f"{CONFIRM} fixes in a row {jump:.1f} m from the last one "
+                                       "believed: taken as its position"))
+                    return True
+                v.implausible_fixes += 1
+                return False
+        v._jump = (position, boot, 1)
+        return self._reject(v, now, f"a jump of {jump:.1f} m in {dt:.2f} s" if speed <= MAX_SPEED
+                            else f"a reported speed of {speed:.0f} m/s")
+
+    def _reject(self, v: VehicleState, now: float, what: str) -> bool:
+        v.implausible_fixes += 1
+        self.flags.append((now, v.system, f"impossible fix ({what}): ignored"))
+        return False
 
     # ------------------------------------------------------------------ views
     def heard(self, now: float) -> list[int]:

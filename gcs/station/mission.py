@@ -203,6 +203,9 @@ class GroundStation:
             deadline = min(end, self._next_heartbeat, self._next_setpoints if self._velocity else end)
             self._receive(self.link.recv(self.clock.wall(max(0.0, deadline - now))))  # sleeps in the socket
             self._watch_separation(self.clock.now())
+            while self.fleet.flags:
+                _, system, what = self.fleet.flags.pop(0)
+                self.event(f"vehicle {system}: {what}")
             if self.clock.now() >= end:
                 return
 
