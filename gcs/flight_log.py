@@ -637,8 +637,9 @@ def _formation(out: FlightMetrics, flight: FlightLog, scenario: Any, tracks: dic
     slots = np.asarray(scenario.slots, dtype=float)
     n = int(scenario.n_vehicles)
     ids = [int(s) for s in systems] if systems is not None else list(range(1, n + 1))
-    if len(ids) != n:
-        raise UserError(f"the scenario has {n} vehicles but {len(ids)} system ids were given")
+    if not 1 <= len(ids) <= n:
+        # Fewer is a formation that shrank (vehicles lost): they are judged in distinct slots.
+        raise UserError(f"the scenario has {n} vehicles (slots) but {len(ids)} system ids were given")
     out.systems = [s for s in ids if s in tracks]
     out.missing = [s for s in ids if s not in tracks]
     out.error_tolerance = float(scenario.controller.error_tolerance)

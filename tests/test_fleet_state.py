@@ -195,3 +195,13 @@ def test_a_jump_confirmed_by_consistent_fixes_is_believed_and_said() -> None:
     assert taken == [False, False, False, False, True, True]  # CONFIRM = 5 in a row
     assert fleet.vehicles[1].position[0] == pytest.approx(100.5, abs=1e-3)
     assert "taken as its position" in fleet.flags[-1][2]
+
+
+def test_a_nan_yaw_and_an_impossible_latitude_do_not_reach_the_state() -> None:
+    fleet = FleetState([1], SITE)
+    fleet.update(Attitude(1, 0.0, 0.0, 0.5), T0)
+    fleet.update(Attitude(1, 0.0, 0.0, float("nan")), T0 + 0.1)
+    assert fleet.vehicles[1].yaw == 0.5
+    bad = GlobalPosition(1, 10.0, 123.0, SITE.longitude, SITE.altitude, 0.0, (0.0, 0.0, 0.0), None)
+    assert fleet.update(bad, T0 + 0.2) is None and fleet.vehicles[1].position is None
+    assert fleet.vehicles[1].implausible_fixes == 1

@@ -21,6 +21,7 @@ The link may lose, delay, duplicate and reorder what the vehicles send, so:
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -147,7 +148,8 @@ class FleetState:
         if isinstance(record, GlobalPosition):
             return v if self._fix(v, record, now) else None
         if isinstance(record, Attitude):
-            v.yaw = record.yaw
+            if math.isfinite(record.yaw):  # a NaN yaw would reach the attitude encoder
+                v.yaw = record.yaw
         elif isinstance(record, HomePosition):
             v.home = (record.latitude, record.longitude, record.altitude)
         elif isinstance(record, ParamValue):
@@ -162,6 +164,10 @@ class FleetState:
     def _fix(self, v: VehicleState, record: GlobalPosition, now: float) -> bool:
         if record.latitude == 0.0 and record.longitude == 0.0:
             return False  # no position yet (as gcs.flight_log reads it)
+        if not (-90.0 <= record.latitude <= 90.0 and -180.0 <= record.longitude <= 180.0
+                and math.isfinite(record.altitude)):
+            return self._reject(v, now, f"latitude {record.latitude:g}, longitude {record.longitude:g}, "
+                                        f"altitude {record.altitude:g}")
         boot = float(record.time_boot)
         if v.time_boot is not None and boot <= v.time_boot:
             if boot >= v.time_boot - REBOOT_GAP:

@@ -135,7 +135,8 @@ class LossyLink:
     def start(self, timeout: float = 15.0) -> int:
         log = self.log_file.open("wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.process = subprocess.Popen(self.args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        self.process = subprocess.Popen(self.args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                        start_new_session=True)  # a terminal's Ctrl-C is the station's to handle
         log.close()
         end = time.monotonic() + timeout
         while time.monotonic() < end:
