@@ -217,7 +217,9 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
         except UserError as exc:  # nothing decodable yet: the report says so
             context["tlog_error"] = str(exc)
         else:
-            m = flight_metrics(flight, scenario=scenario, systems=systems)
+            # The formation is judged for the vehicles that ended in it (some may have been lost);
+            # separation is judged for every vehicle in the log.
+            m = flight_metrics(flight, scenario=scenario, systems=outcome.final_members or systems)
             metrics = m.to_dict()
             metrics["setpoint_rates"] = {str(k): v for k, v in setpoint_rates(flight).items()}
             audit = audit_setpoints(flight, scenario, systems)
