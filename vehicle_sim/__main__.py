@@ -2,7 +2,7 @@
 
 Prints one line per vehicle (``vehicle SYSID udp 127.0.0.1:LOCALPORT -> HOST:PORT home LAT LON ALT``),
 then ``ready``; bad arguments print one ``error:`` line and exit 2. At exit, one line per vehicle
-that refused or ignored anything: ``input SYSID: N datagrams, M messages; refused: reason n, ...``.
+that refused or ignored anything: ``input SYSID: N datagrams, M messages; refused or ignored: reason n, ...``.
 
 MAVLink 2 signing: the key comes from ``--signing-key-file F`` or the environment variable
 ``FORMATION_SIGNING_KEY`` (a passphrase, as MAVProxy's ``signing key``, or 64 hex digits), never
@@ -143,7 +143,7 @@ def input_report(fleet: SimulatedFleet) -> list[str]:
         refused = {k: n for k, n in sorted(counts.items()) if k not in ("datagrams", "messages") and n}
         if refused:
             lines.append(f"input {v.sysid}: {counts.get('datagrams', 0)} datagrams, {counts.get('messages', 0)} messages; "
-                         "refused: " + ", ".join(f"{k} {n}" for k, n in refused.items()))
+                         "refused or ignored: " + ", ".join(f"{k} {n}" for k, n in refused.items()))
     return lines
 
 
