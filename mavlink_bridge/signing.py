@@ -36,7 +36,7 @@ backwards. A restarted receiver has forgotten its streams: it would accept a rec
 that is less than a minute old (ArduPilot stores its timestamp every 30 s against this; here a
 vehicle's memory lasts as long as its process).
 
-:func:`signing_counts` gives a codec's refusals by reason.
+:func:`signing_counts` gives a codec's refusals by reason; :func:`disable` turns signing off.
 """
 
 from __future__ import annotations
@@ -145,9 +145,9 @@ class SigningConfig:
         """The secret as 64 hex digits, to hand to a child process through a pipe or a private file."""
         return bytes(self.secret).hex()
 
-    def apply(self, codec: Any) -> None:
+    def apply(self, codec: Any, timestamp: int = 0) -> None:
         """Make ``codec`` (from :func:`mavlink_bridge.dialect.new_codec`) sign what it sends and
-        check what it receives."""
+        check what it receives, its timestamp starting at ``timestamp`` or now, whichever is later."""
         if not isinstance(codec, MAV.MAVLink):
             raise TypeError("apply() needs a pymavlink MAVLink codec")
         codec.__class__ = _SigningCodec
@@ -155,18 +155,32 @@ class SigningConfig:
         state.secret_key = bytes(self.secret)
         state.link_id = int(self.link_id)
         state.sign_outgoing = True
-        state.timestamp = signing_timestamp()
+        state.timestamp = max(int(timestamp), signing_timestamp())
         state.require = bool(self.require)
         state.allow_unsigned_callback = _allow_unsigned
+        state.counts = _counts(codec)  # kept across a change of key
         codec.signing = state
 
 
+def disable(codec: Any) -> None:
+    """Stop signing on ``codec``: it sends unsigned frames and accepts any (SETUP_SIGNING with an
+    all-zero key and timestamp does this on ArduPilot)."""
+    codec.__class__ = MAV.MAVLink
+    codec.signing = MAV.MAVLinkSigning()
+
+
 def signing_counts(codec: Any) -> Counter[str]:
-    """Frames a signing codec refused or let through unsigned, by reason (``bad_signature``,
-    ``replay``, ``stale``, ``unsigned``, ``unsigned_allowed``) and ``good`` ones; empty for a
-    codec that does not sign."""
-    state = getattr(codec, "signing", None)
-    return Counter(state.counts) if isinstance(state, _SigningState) else Counter()
+    """Frames a codec refused or let through unsigned while it signed, by reason
+    (``bad_signature``, ``replay``, ``stale``, ``unsigned``, ``unsigned_allowed``), and ``good``
+    ones; empty for a codec that never signed."""
+    return Counter(getattr(codec, "_signing_counts", None) or {})
+
+
+def _counts(codec: Any) -> Counter[str]:
+    counts = getattr(codec, "_signing_counts", None)
+    if counts is None:
+        counts = codec._signing_counts = Counter()
+    return counts
 
 
 class _SigningState(MAV.MAVLinkSigning):

@@ -414,3 +414,45 @@ def test_a_signed_formation_run_flies_and_leaves_the_key_nowhere(tmp_path) -> No
     for path in out.rglob("*"):
         if path.is_file():
             assert_no_key(path.read_bytes(), str(path))
+
+
+def test_setup_signing_keys_a_vehicle_as_mavproxy_signing_setup_does_and_only_while_disarmed() -> None:
+    """GCS_Signing.cpp: SETUP_SIGNING (what MAVProxy's ``signing setup PASSPHRASE`` sends) gives an
+    unsigned vehicle its key; from then on it signs and refuses unsigned input. Armed it answers
+    "ERROR: Won't setup signing when armed"; disarmed, a signed all-zero key and timestamp turn
+    signing off again."""
+    probe = Probe()
+    fleet = SimulatedFleet(homes_on_line(1), out=("127.0.0.1", probe.port), speedup=8.0, arm_delay=1.0)
+    probe.fleet = fleet
+    try:
+        fleet.start()
+        assert probe.wait_msg(1, "HEARTBEAT", timeout=5) is not None
+        probe.run_until(1.2)
+        probe.send(probe.link.mav.setup_signing_encode(1, 1, list(SECRET), signing_timestamp()), 1)  # unsigned, as MAVProxy
+        mark = probe.mark()
+        beat = probe.wait_msg(1, "HEARTBEAT", since=mark)
+        assert beat.get_msgbuf()[2] & MAV.MAVLINK_IFLAG_SIGNED                      # it signs now
+        assert probe.command(1, ARM, 1, timeout=1.0) is None and not fleet.autopilots[0].armed   # unsigned: refused
+        SIGNED.apply(probe.link.codec)                                              # MAVProxy: signing key PASSPHRASE
+        assert probe.command(1, ARM, 1) == MAV.MAV_RESULT_ACCEPTED
+        mark = probe.mark()
+        probe.send(probe.link.mav.setup_signing_encode(1, 1, [0] * 32, 0), 1)
+        assert probe.wait_for(lambda r: r.msg.get_type() == "STATUSTEXT"
+                              and r.msg.text == "ERROR: Won't setup signing when armed", since=mark) is not None
+        assert probe.command(1, ARM, 0) == MAV.MAV_RESULT_ACCEPTED
+        probe.send(probe.link.mav.setup_signing_encode(1, 1, [0] * 32, 0), 1)      # disarmed: signing off
+        probe.run_for(0.5)
+        plain = Probe()
+        try:
+            plain.link.send_raw(MAV.MAVLink_command_long_message(
+                1, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0).pack(
+                plain.link.codec), (fleet.vehicles[0].local_host, fleet.vehicles[0].local_port))
+            ack = plain.wait_msg(1, "COMMAND_ACK", timeout=5)
+            assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED
+            assert not ack.get_msgbuf()[2] & MAV.MAVLINK_IFLAG_SIGNED
+        finally:
+            plain.close()
+        assert fleet.input_counts()[0].get("unsigned", 0) >= 1
+    finally:
+        fleet.stop()
+        probe.close()

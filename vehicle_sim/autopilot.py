@@ -91,12 +91,14 @@ class Autopilot:
     """One vehicle's ArduPilot Copter, driving row ``index`` of the fleet's controller."""
 
     def __init__(self, index: int, sysid: int, home: Home, ctl: FleetControl, *, arm_delay: float,
-                 send: Send, params: dict[str, float] | None = None, unix_time0: float | None = None) -> None:
+                 send: Send, params: dict[str, float] | None = None, unix_time0: float | None = None,
+                 setup_signing: Callable[[bytes, int], None] | None = None) -> None:
         self.i = index
         self.sysid = int(sysid)
         self.ctl = ctl
         self.phys: FleetPhysics = ctl.phys
         self._send = send
+        self._setup_signing = setup_signing
         self.params = ParamStore({"SYSID_THISMAV": sysid, **(params or {})})
         self.origin = (home.latitude, home.longitude, home.altitude)
         self.arm_delay = max(0.0, float(arm_delay))
@@ -875,6 +877,18 @@ class Autopilot:
             thrust = bool(int(self.p("GUID_OPTIONS")) & GUID_OPTION_THRUST_AS_THRUST)
             self.guided_request(decode_attitude_target(msg, self.p("WPNAV_SPEED_UP") / 100,
                                                        self.p("WPNAV_SPEED_DN") / 100, thrust))
+
+    def _on_SETUP_SIGNING(self, msg: Any) -> None:
+        """GCS_Signing.cpp handle_setup_signing: a new key for this vehicle's links (all zeros and
+        timestamp 0: signing off), only while disarmed. On a signed link it must itself be signed."""
+        if self._setup_signing is None:
+            self.counts["not_handled"] += 1
+            return
+        if self.armed:
+            self.counts["setup_signing_refused"] += 1
+            self.text(MAV.MAV_SEVERITY_WARNING, "ERROR: Won't setup signing when armed")
+            return
+        self._setup_signing(bytes(bytearray(msg.secret_key)), int(msg.initial_timestamp))
 
     def _on_TIMESYNC(self, msg: Any) -> None:
         if msg.tc1 == 0:

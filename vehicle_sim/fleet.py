@@ -33,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from mavlink_bridge.link import Link
-from mavlink_bridge.signing import SigningConfig, signing_counts
+from mavlink_bridge.signing import SigningConfig, disable, signing_counts
 
 from .autopilot import Autopilot
 from .clock import SimClock
@@ -148,7 +148,8 @@ class SimulatedFleet:
                 lhost, lport = link.local_address
                 self.vehicles.append(VehicleInfo(sysid, lhost, lport, host, out_port, home))
                 self.autopilots.append(Autopilot(k, sysid, home, self.ctl, arm_delay=self.arm_delay,
-                                                 send=self._sender(link), params=self._overrides, unix_time0=unix0))
+                                                 send=self._sender(link), params=self._overrides, unix_time0=unix0,
+                                                 setup_signing=self._signing_setter(link)))
         except BaseException:
             self._close_links()
             raise
@@ -182,6 +183,17 @@ class SimulatedFleet:
     def _close_links(self) -> None:
         for link in self.links:
             link.close()
+
+    @staticmethod
+    def _signing_setter(link: Link):
+        """SETUP_SIGNING for one vehicle: a new key, required from then on (ArduPilot refuses
+        unsigned input on every link but USB once it has a key); all zeros and timestamp 0: off."""
+        def setup(secret: bytes, timestamp: int) -> None:
+            if timestamp == 0 and not any(secret):
+                disable(link.codec)
+            else:
+                SigningConfig(secret, require=True).apply(link.codec, timestamp)
+        return setup
 
     @staticmethod
     def _sender(link: Link):
