@@ -69,6 +69,10 @@ _COPTER_TYPES = {
 }
 
 
+REBOOT_MS = 10_000
+"""A ``time_boot_ms`` this far behind a vehicle's last fix is a reboot, not a late fix."""
+
+
 def enum_name(enum: str, value: int, strip: bool = False) -> str:
     """The dialect's name of ``value`` in ``enum`` (``MAV_CMD_COMPONENT_ARM_DISARM``), or the number;
     ``strip`` drops the enum's prefix (``CRITICAL`` for ``MAV_SEVERITY_CRITICAL``)."""
@@ -340,8 +344,11 @@ class _Builder:
         if m.lat == 0 and m.lon == 0:
             self.dropped += 1
             return
-        if self.fix_boot.get(src) == m.time_boot_ms and m.time_boot_ms:
-            self.dropped += 1  # the same fix logged twice (e.g. heard on two links)
+        last = self.fix_boot.get(src)
+        if last is not None and m.time_boot_ms and last - REBOOT_MS < m.time_boot_ms <= last:
+            # The same fix logged twice (heard on two links), or overtaken on the link: the
+            # vehicle measured it before the one already taken, so it is not the newest position.
+            self.dropped += 1
             return
         self.fix_boot[src] = m.time_boot_ms
         self.fix_rows[src].append((t, m.lat, m.lon, m.alt, m.relative_alt))

@@ -91,6 +91,7 @@ def _after_interrupt(station, action: str) -> str:
         return "held"
     station.stop_streaming()
     station.tracker.pending.clear()  # nothing of the interrupted phase is sent again
+    station.tracker.queued.clear()
     now = station.clock.now()
     for s in station.systems:
         station.tracker.send(s, commands.set_mode(LAND), now)

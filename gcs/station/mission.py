@@ -225,7 +225,9 @@ class GroundStation:
         for s, v in self._velocity.items():
             if self.options.encoder == "attitude":
                 state = self.fleet.vehicles[s]
-                roll, pitch, yaw, climb = self._attitude.command(v, state.velocity, state.yaw or 0.0)
+                if state.yaw is None:  # a tilt at a guessed heading could go anywhere: send nothing
+                    continue
+                roll, pitch, yaw, climb = self._attitude.command(v, state.velocity, state.yaw)
                 msg = attitude_setpoint(self.link.mav, s, roll, pitch, yaw, climb)
             else:
                 msg = velocity_setpoint(self.link.mav, s, enu_to_ned(v))
@@ -239,7 +241,7 @@ class GroundStation:
                    if vs[s].position is not None and vs[s].armed]
         if len(watched) < 2:
             return
-        x = self._positions(watched)
+        x = self._positions(watched, now)  # every fix dead-reckoned to one time
         d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
         d[np.diag_indices(len(x))] = np.inf
         i, j = divmod(int(np.argmin(d)), len(x))
@@ -301,11 +303,14 @@ class GroundStation:
     def read_limits(self, timeout: float = 3.0) -> None:
         """Ask every vehicle for its speed and acceleration limits (PARAM_REQUEST_READ)."""
         vehicles = [self.fleet.vehicles[s] for s in self.present]
-        for v in vehicles:
-            for name in PARAMETERS:
-                self.link.send(commands.param_request_read(self.link.mav, v.system, name), v.system)
         have = lambda: all(name in v.params for v in vehicles for name in PARAMETERS)  # noqa: E731
-        self.wait_until(have, timeout)
+        end = self.clock.now() + timeout
+        while not have() and self.clock.now() < end:  # asked again for what a lossy link dropped
+            for v in vehicles:
+                for name in PARAMETERS:
+                    if name not in v.params:
+                        self.link.send(commands.param_request_read(self.link.mav, v.system, name), v.system)
+            self.wait_until(have, 0.5)
         limits = VehicleLimits()
         for v in vehicles:
             for name, value in v.params.items():
@@ -457,12 +462,11 @@ class GroundStation:
         return changes
 
     def _silent(self, v: Any, now: float) -> bool:
-        """Lost: nothing at all from it for ``lost_after``, or no heartbeat for twice that (a
-        lossy link drops heartbeats; telemetry alone keeps a vehicle only so long)."""
-        lost_after = self.fleet.lost_after
+        """Lost: nothing at all from it for ``lost_after``. Heartbeats alone would not do: at 40 %
+        loss six in a row go missing in about one flight in two (a vehicle wrongly dropped, its
+        slot reassigned mid-manoeuvre); its 10 Hz telemetry does not fall silent for 3 s."""
         heard = v.last_heard if v.last_heard is not None else v.last_heartbeat
-        return (heard is None or now - heard > lost_after
-                or v.last_heartbeat is None or now - v.last_heartbeat > 2 * lost_after)
+        return heard is None or now - heard > self.fleet.lost_after
 
     def _heartbeat_since(self, system: int, now: float) -> bool:
         """A recent heartbeat, and, for a vehicle declared lost, one that came after that."""
