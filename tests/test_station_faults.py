@@ -9,95 +9,30 @@ its own process. Every verdict is read from what the station wrote (its report) 
 
 from __future__ import annotations
 
-import json
-import os
 import re
-import signal
-import socket
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from gcs.bench.station_runs import NINE, SPEEDUP, FleetGroups, Station, free_port
 from gcs.flight_log import flight_metrics, load_flight
 from gcs.scenario import load_scenario
 from gcs.station.launch import homes_under_starts
-from vehicle_sim.fleet import SimulatedFleet
 
-NINE = "table10-line-to-circle-9"
 SC = load_scenario(NINE)
-SPEEDUP = 3.0  # the station plans in wall time: faster would starve it on a busy 2-core machine
 HOMES = homes_under_starts(SC)
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Station:
-    """``formation connect`` in a child process; its stdout collected line by line."""
-
-    def __init__(self, port: int, out: Path, *extra: str) -> None:
-        cmd = [sys.executable, "-m", "gcs.cli", "connect", f"udpin:127.0.0.1:{port}", "--scenario", NINE,
-               "--out", str(out), "--speedup", str(SPEEDUP), "--ready-timeout", "60", "--max-horizons", "60", *extra]
-        self.out = out
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     env=dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="200"))
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, text: str, timeout: float = 120.0) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if any(text in line for line in self.lines):
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"no {text!r} from the station:\n" + "\n".join(self.lines[-40:]))
-
-    def finish(self, timeout: float = 180.0) -> int:
-        try:
-            code = self.proc.wait(timeout)
-        finally:
-            self.kill()
-        self._reader.join(5.0)
-        return code
-
-    def kill(self, sig: int = signal.SIGKILL) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            self.proc.wait(10.0)
-
-    def report(self) -> dict:
-        return json.loads((self.out / "report.json").read_text())
 
 
 @pytest.fixture
 def fleets():
     """Start SimulatedFleets on demand; all stopped at the end."""
-    started: list[SimulatedFleet] = []
-
-    def start(first: int, last: int, port: int) -> SimulatedFleet:
-        f = SimulatedFleet(HOMES[first - 1:last], sysid_base=first, out=("127.0.0.1", port),
-                           speedup=SPEEDUP, arm_delay=2.0, seed=first)
-        started.append(f)
-        return f.start()
-
-    yield start
-    for f in started:
-        f.stop()
+    groups = FleetGroups(HOMES, speedup=SPEEDUP)
+    try:
+        yield groups.start
+    finally:
+        groups.stop_all()
 
 
 def _judge(out: Path, systems: list[int]):
