@@ -61,6 +61,7 @@ def flights(tmp_path_factory):
     """(normal, slow, open file descriptors before, after, children left)."""
     folder = tmp_path_factory.mktemp("bench-link")
     fds = _open_fds()
+    before = set(_children())  # what earlier test modules left is not this module's
     normal = run_link_case(N, folder / "normal", duration=DURATION, speedup=SPEEDUP, arm_delay=0.5)
     original = RecedingHorizonController.plan
 
@@ -83,7 +84,7 @@ def flights(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(RecedingHorizonController, "plan", plan_then_kill_the_vehicles)
         killed = run_link_case(N, folder / "killed", duration=3 * DURATION, speedup=SPEEDUP, arm_delay=0.5)
-    return normal, slow, fds, _open_fds(), _children(), killed
+    return normal, slow, fds, _open_fds(), [p for p in _children() if p not in before], killed
 
 
 def _setpoints_in_tlog(path: Path, start: float, end: float) -> dict[int, list[float]]:

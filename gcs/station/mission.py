@@ -548,6 +548,11 @@ class GroundStation:
                                f"{ages[stale].max():.2f} s old: told to stop and kept clear of")
                 ctl.obstacles = obstacles
                 x_plan = self._positions(systems, now + solve_est)
+                # Nothing goes out while the plan is made: send just before, so the gap in each
+                # vehicle's stream is the plan time, not up to a period more.
+                if self._velocity:
+                    self._stream_setpoints()
+                    self._next_setpoints = self.clock.now() + 1.0 / self.options.setpoint_rate
                 plan = ctl.plan(x_plan)
                 solve_wall = time.perf_counter() - t_solve
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
