@@ -26,7 +26,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from mavlink_bridge.dialect import (BRAKE, GUIDED, LAND, LOITER, MASK_POSITION, MASK_VELOCITY, MASK_VELOCITY_YAW,
@@ -188,8 +188,11 @@ messages = st.one_of(
 )
 
 
-@settings(max_examples=150, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, derandomize=True, database=None, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(batch=st.lists(messages, min_size=1, max_size=3))
+@example(batch=[R.MAVLink_set_attitude_target_message(0, 0, 0, 0, [0.3466, 0.0, 0.938, 0.0], 0, 0, 0, 0)])  # upside down
+@example(batch=[R.MAVLink_set_mode_message(0, 1, 0)])
 def test_random_messages_at_the_handler_never_raise_and_leave_every_state_finite(hover, batch) -> None:
     v = fresh(hover)
     for msg in batch:
@@ -562,7 +565,7 @@ def wait_read(fleet: SimulatedFleet, probe: Probe, k: int, count: int) -> None:
     probe.pump(0.02)
 
 
-@settings(max_examples=120, derandomize=True, deadline=None,
+@settings(max_examples=120, derandomize=True, database=None, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(batch=st.lists(datagram, min_size=1, max_size=4))
 def test_random_and_mutated_datagrams_at_the_socket_change_nothing_and_are_counted(rig, batch) -> None:

@@ -240,7 +240,11 @@ class FleetControl:
         # ANGLE rows: the target attitude, turning at the given body rates (feed-forward, or rates alone)
         self.ang_goal += self.ang_rates * (dt * angle_rows)[:, None]
         self.ang_goal[:, 2] = wrap_pi(self.ang_goal[:, 2])
-        goal = np.where(angle_rows[:, None], self.ang_goal, goal)
+        # ModeGuided::angle_control_run: the requested roll and pitch scaled so that their norm is at
+        # most ANGLE_MAX (any attitude may be asked for, an upside-down one included)
+        req = self.ang_goal[:, :2] * np.minimum(1.0, self.angle_max / np.maximum(np.hypot(
+            self.ang_goal[:, 0], self.ang_goal[:, 1]), 1e-9))[:, None]
+        goal = np.where(angle_rows[:, None], np.column_stack([req, self.ang_goal[:, 2]]), goal)
         level_now = np.column_stack([np.zeros(self.n), np.zeros(self.n), yaw_now])
         goal = np.where(idle[:, None], level_now, goal)
         tilt = np.arccos(_clip(np.cos(goal[:, 0]) * np.cos(goal[:, 1]), -1.0, 1.0))
