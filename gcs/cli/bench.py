@@ -315,6 +315,29 @@ def link_command(
         raise typer.Exit(1)
 
 
+
+@bench_app.command("faults")
+def faults_command(
+    cases: str = typer.Option("all", help="Comma-separated cases, or all: fault-free, follower-lost, leader-lost, late-join, station-restart, loss-10, loss-20, loss-30, loss-40 (fault-free always runs, as the reference)."),
+    out: Path = typer.Option(Path("results/bench-faults"), help="Output folder (summary.csv, summary.md, one folder per case)."),
+    speedup: float = typer.Option(3.0, help="Simulated seconds per wall second (the station plans in wall time: faster starves it)."),
+    seed: int = typer.Option(0, min=0, help="Seed of the simulated vehicles and of the lossy link."),
+) -> None:
+    """The 9-UAV reconfiguration under each fault (a follower or the leader lost, a late joiner, the
+    station killed and restarted, 10-40 % loss each way with 100 ms jitter), next to the fault-free run:
+    time to formation (and its ratio), least separation, final error, commands retried, frames rejected."""
+    from gcs.bench.faults_bench import parse_cases, run_faults_benchmark
+
+    chosen = parse_cases(cases)
+    if not speedup > 0:
+        from gcs.errors import UserError
+
+        raise UserError(f"--speedup must be positive, got {speedup}")
+    make_output_folder(out)
+    results = run_faults_benchmark(chosen, out=out, speedup=speedup, seed=seed, console=stdout_console())
+    if any(c.failure for c in results):
+        raise typer.Exit(1)
+
 def _positive(value: int, option: str) -> int:
     from gcs.errors import UserError
 
