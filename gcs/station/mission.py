@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -78,7 +78,11 @@ class StationOptions:
     max_fix_age: float = 1.0
     """Seconds after which a vehicle's position is too old to plan from."""
     lost_after: float = 3.0
-    """Seconds without a heartbeat after which a vehicle is declared lost."""
+    """Seconds of silence after which a vehicle is declared lost."""
+    separation_margin: float | None = None
+    """Metres added to D_safe in what is planned and checked before it is sent (None: D_safe/2).
+    A copter lags its setpoints, so the flown paths stray from the planned segments; the margin
+    keeps that stray inside the plan's room. The flight is still judged against D_safe itself."""
     min_vehicles: int | None = None
     """Start with this many of the scenario's vehicles if the others are not heard within
     ``discover_timeout``; they join when they appear. None: wait for all of them."""
@@ -282,8 +286,11 @@ class GroundStation:
         telemetry and read their limits."""
         self.event(f"waiting for {len(self.systems)} vehicles on {self.link.url}")
         timeout = self.options.discover_timeout
-        if not self.wait_until(lambda: not self.fleet.missing(self.clock.now()), timeout):
-            missing = self.fleet.missing(self.clock.now())
+        # By heartbeat: a vehicle's mode and arming come in it, and a station that restarts
+        # mid-manoeuvre must know them before it decides whether the fleet is already flying.
+        unseen = lambda: [s for s in self.systems if self.fleet.vehicles[s].last_heartbeat is None]  # noqa: E731
+        if not self.wait_until(lambda: not unseen(), timeout):
+            missing = unseen()
             heard = len(self.systems) - len(missing)
             need = self.options.min_vehicles
             if need is None or heard < need:
@@ -503,6 +510,10 @@ class GroundStation:
         error stayed under ``tolerance`` for ``options.hold`` seconds, ``changed`` when a vehicle
         was lost or joined (the caller assigns again), ``timeout`` after ``max_horizons``."""
         sc = self.scenario
+        margin = self.options.separation_margin
+        margin = 0.5 * config.d_safe if margin is None else float(margin)
+        if config.d_safe > 0 and margin > 0:  # plan and check with room for the copters' lag
+            config = replace(config, d_safe=config.d_safe + margin, d_com=max(config.d_com, config.d_safe + margin + 1e-6))
         ctl = RecedingHorizonController(targets, leader, config, seed=sc.seed, obstacles=sc.obstacles)
         self.targets_by_system = {s: targets[i] for i, s in enumerate(systems)}
         T = float(config.horizon)
