@@ -48,6 +48,15 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, f
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
+def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """(w, x, y, z) -> roll, pitch, yaw (rad), ZYX: the inverse of :func:`euler_to_quaternion`."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
 def attitude_setpoint(codec: Any, target_system: int, roll: float, pitch: float, yaw: float,
                       climb: float, time_boot_ms: int = 0) -> Any:
     """SET_ATTITUDE_TARGET: attitude (rad) and ``climb`` in [0, 1] (0.5 holds altitude, 1 climbs

@@ -5,14 +5,9 @@ started), its output read line by line."""
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
-import threading
-import time
 from pathlib import Path
+
+from gcs.bench.station_runs import ChildCommand, free_port
 
 SMALL_TOML = """
 name = "small-3"
@@ -53,62 +48,13 @@ def small_scenario(folder: Path) -> Path:
     return path
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+free_udp_port = free_port
 
 
-class FormationRun:
-    """``formation run`` as a child process (a new session: it and the simulator it starts form
-    one process group), stdout collected; :meth:`close` kills whatever is left of that group."""
+class FormationRun(ChildCommand):
+    """``formation run`` as a child process leading its own process group (it and the simulator
+    it starts); :meth:`close` kills whatever is left of that group."""
 
     def __init__(self, scenario: Path, out: Path, *extra: str, port: int = 0, speedup: float = SPEEDUP) -> None:
-        cmd = [sys.executable, "-m", "gcs.cli", "run", str(scenario), "--out", str(out), "--speedup", str(speedup),
-               "--port", str(port), "--arm-delay", "2", *extra]
-        self.out = Path(out)
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="200"))
-        self.pgid = os.getpgid(self.proc.pid)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    @property
-    def output(self) -> str:
-        return "\n".join(self.lines)
-
-    def wait_for(self, text: str, timeout: float = 90.0) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if any(text in line for line in self.lines):
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.02)
-        raise AssertionError(f"no {text!r} from formation run:\n" + "\n".join(self.lines[-40:]))
-
-    def signal(self, sig: int) -> None:
-        self.proc.send_signal(sig)
-
-    def wait(self, timeout: float = 120.0) -> int:
-        code = self.proc.wait(timeout)
-        self._reader.join(5.0)
-        return code
-
-    def close(self) -> None:
-        """Kill the run and the simulator it started (its process group), if still there."""
-        try:
-            os.killpg(self.pgid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        try:
-            self.proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            pass
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
+        super().__init__(["run", str(scenario), "--out", str(out), "--speedup", str(speedup), "--port", str(port),
+                          "--arm-delay", "2", *extra], out, new_session=True)

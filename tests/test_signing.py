@@ -35,6 +35,9 @@ from vehicle_sim.fleet import SimulatedFleet
 from vehicle_sim.homes import homes_on_line
 from vehicle_sim.probe import Probe
 
+sys.path.insert(0, str(Path(__file__).parent))
+from small_flight import small_scenario  # noqa: E402
+
 PASSPHRASE = "correct horse battery staple"
 SECRET = hashlib.sha256(PASSPHRASE.encode()).digest()
 SIGNED = SigningConfig(SECRET, require=True)
@@ -360,41 +363,8 @@ def homes_on_line_dicts(n: int) -> list[dict[str, float]]:
     return [{"latitude": h.latitude, "longitude": h.longitude, "altitude": h.altitude} for h in homes_on_line(n)]
 
 
-SMALL = """
-name = "signed-3"
-description = "3 vehicles to a triangle a few metres away: a short signed flight"
-seed = 5
-assignment = "optimal"
-leader = 2
-starts = [[-5.0, 0.0, 0.0], [0.0, 0.0, 0.0], [5.0, 0.0, 0.0]]
-targets = [[-4.0, 6.0, 0.0], [0.0, 10.0, 0.0], [4.0, 6.0, 0.0]]
-
-[site]
-origin = [-35.363261, 149.165230, 584.0]
-z0_height = 4.0
-
-[controller]
-model = "velocity"
-horizon = 1.0
-collisions = true
-d_safe = 2.0
-d_com = 50.0
-penalty_weight = 1e4
-pop_size = 20
-generations = 20
-error_tolerance = 0.3
-max_horizons = 30
-
-[controller.state_bounds]
-x = [-30.0, 30.0]
-y = [-30.0, 30.0]
-z = [-10.0, 20.0]
-"""
-
-
 def test_a_signed_formation_run_flies_and_leaves_the_key_nowhere(tmp_path) -> None:
-    scenario = tmp_path / "signed-3.toml"
-    scenario.write_text(SMALL)
+    scenario = small_scenario(tmp_path)
     out = tmp_path / "out"
     env = dict(os.environ, **{SIGNING_KEY_ENV: PASSPHRASE})
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(scenario), "--out", str(out), "--speedup", "4", "--port", "0",

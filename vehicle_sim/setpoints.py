@@ -30,6 +30,7 @@ import numpy as np
 from mavlink_bridge.dialect import (FORCE_SET, IGNORE_ACCEL, IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_YAW,
                                     IGNORE_YAW_RATE, MAV)
 from mavlink_bridge.frames import geodetic_offset_ned
+from mavlink_bridge.setpoints import euler_to_quaternion, quaternion_to_euler  # noqa: F401 (re-exported)
 
 LOCAL_FRAMES = (MAV.MAV_FRAME_LOCAL_NED, MAV.MAV_FRAME_LOCAL_OFFSET_NED, MAV.MAV_FRAME_BODY_NED,
                 MAV.MAV_FRAME_BODY_OFFSET_NED)
@@ -204,19 +205,3 @@ def decode_attitude_target(msg, speed_up: float, speed_down: float, thrust_as_th
     return GuidedRequest(ANGLE, quat=quat, body_rates=rates, climb_rate=climb, constrained_nan=was_nan)
 
 
-def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """(w, x, y, z) -> roll, pitch, yaw (rad), ZYX."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """roll, pitch, yaw (rad), ZYX -> (w, x, y, z)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)

@@ -31,15 +31,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class Station:
-    """``formation connect`` in a child process; its stdout collected line by line."""
+class ChildCommand:
+    """A ``formation`` command in a child process, its stdout collected line by line.
 
-    def __init__(self, port: int, out: Path, *extra: str, scenario: str = NINE, speedup: float = SPEEDUP) -> None:
-        cmd = [sys.executable, "-m", "gcs.cli", "connect", f"udpin:127.0.0.1:{port}", "--scenario", scenario,
-               "--out", str(out), "--speedup", str(speedup), "--ready-timeout", "60", "--max-horizons", "60", *extra]
+    ``new_session``: the child leads its own process group (with whatever it starts, such as the
+    simulator of ``formation run``), and :meth:`kill` ends that whole group."""
+
+    def __init__(self, args: Sequence[str], out: Path, *, new_session: bool = False) -> None:
         self.out = Path(out)
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        self.new_session = new_session
+        self.proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=new_session,
                                      env=dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="200"))
+        self.pgid = os.getpgid(self.proc.pid) if new_session else None
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -48,6 +52,10 @@ class Station:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
 
     def wait_for(self, text: str, timeout: float = 120.0) -> None:
         """Until a line of its output contains ``text``; AssertionError (with its last lines) if not."""
@@ -58,7 +66,12 @@ class Station:
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)
-        raise AssertionError(f"no {text!r} from the station:\n" + "\n".join(self.lines[-40:]))
+        raise AssertionError(f"no {text!r} from {self.proc.args[3]}:\n" + "\n".join(self.lines[-40:]))
+
+    def wait(self, timeout: float = 120.0) -> int:
+        code = self.proc.wait(timeout)
+        self._reader.join(5.0)
+        return code
 
     def finish(self, timeout: float = 180.0) -> int:
         """Its exit code; killed if it has not ended within ``timeout``."""
@@ -70,12 +83,35 @@ class Station:
         return code
 
     def kill(self, sig: int = signal.SIGKILL) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
+        """End it (and, with ``new_session``, everything it started)."""
+        try:
+            if self.pgid is not None:
+                os.killpg(self.pgid, sig)
+            elif self.proc.poll() is None:
+                self.proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+        try:
             self.proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            pass
+
+    close = kill
+
+    def signal(self, sig: int) -> None:
+        self.proc.send_signal(sig)
+    # (defined after kill: in the class body, ``signal`` would hide the module in kill's default)
 
     def report(self) -> dict[str, Any]:
         return json.loads((self.out / "report.json").read_text())
+
+
+class Station(ChildCommand):
+    """``formation connect`` against vehicles sending to 127.0.0.1:``port``."""
+
+    def __init__(self, port: int, out: Path, *extra: str, scenario: str = NINE, speedup: float = SPEEDUP) -> None:
+        super().__init__(["connect", f"udpin:127.0.0.1:{port}", "--scenario", scenario, "--out", str(out),
+                          "--speedup", str(speedup), "--ready-timeout", "60", "--max-horizons", "60", *extra], out)
 
 
 class FleetGroups:
