@@ -10,6 +10,9 @@ Every case is the real station (``formation connect`` in its own process,
 * ``late-join``: vehicle 9 starts once the station, started with eight, is at k = 2;
 * ``station-restart``: the station is killed (SIGKILL) at k = 3, the copters brake and hover on
   their guided timeout, a new station takes them as they are (its folder ``second`` is judged);
+* ``stale-telemetry``: at k = 2 vehicle 9 is told (SET_MESSAGE_INTERVAL from another
+  system, as any MAVLink tool could) to stop its GLOBAL_POSITION_INT for 3 s, heartbeats going
+  on: the station must stop it and keep clear of it, then fly it on when its fixes return;
 * ``loss-10`` ... ``loss-40``: the relay (:class:`gcs.station.launch.LossyLink`) between the
   station and the vehicles drops that share of datagrams each way, with up to 100 ms jitter.
 
@@ -46,7 +49,7 @@ from .station_runs import NINE, SPEEDUP, FleetGroups, Station, free_port
 
 LOSS_RATES = (10, 20, 30, 40)
 JITTER = 0.1
-FAULT_CASES = ("fault-free", "follower-lost", "leader-lost", "late-join", "station-restart")
+FAULT_CASES = ("fault-free", "follower-lost", "leader-lost", "late-join", "station-restart", "stale-telemetry")
 CASES = FAULT_CASES + tuple(f"loss-{p}" for p in LOSS_RATES)
 REFERENCE = "fault-free"
 
@@ -185,6 +188,17 @@ def run_fault_case(case: str, folder: Path, *, speedup: float = SPEEDUP, seed: i
                 time.sleep(0.05)
             judged = folder / "second"
             code = station(judged).finish()
+        elif case == "stale-telemetry":
+            st = station(folder)
+            groups.start(1, n - 1, port)
+            frozen = groups.start(n, n, port)
+            st.wait_for("reconfigure k=2")
+            _position_stream(frozen, n, 0.0)
+            start = frozen.sim_time()
+            while frozen.sim_time() < start + 3.0:
+                time.sleep(0.05)
+            _position_stream(frozen, n, 10.0)
+            code = st.finish()
         else:
             raise UserError(f"unknown case {case!r}")
     except AssertionError as exc:  # a station that never said what the case waits for
@@ -285,6 +299,19 @@ def write_summary(cases: Sequence[FaultCase], folder: Path, speedup: float = SPE
     lines += ["| " + " | ".join(cells) + " |" for cells in _rows(cases)]
     lines += [""] + [f"- {c.case}: FAILED ({c.failure})" for c in cases if c.failure] + [""]
     (folder / "summary.md").write_text("\n".join(lines))
+
+
+def _position_stream(fleet: Any, system: int, rate_hz: float) -> None:
+    """Set a vehicle's GLOBAL_POSITION_INT rate from a third MAVLink system, as any tool may."""
+    from mavlink_bridge import commands
+    from mavlink_bridge.dialect import MAV
+    from mavlink_bridge.link import Link
+
+    port = fleet.vehicles[0].local_port
+    with Link(f"udpout:127.0.0.1:{port}", system=250, component=190) as tool:
+        for _ in range(3):  # it is UDP: say it three times
+            tool.send(commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz).encode(tool.mav, system), system)
+            time.sleep(0.02)
 
 
 __all__ = ["CASES", "FaultCase", "case_figures", "faults_table", "lost_timing", "parse_cases", "ratio",
