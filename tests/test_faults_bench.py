@@ -103,7 +103,7 @@ def test_lost_timing_reads_the_silence_and_the_next_assignment() -> None:
 
 def test_cases_are_checked_and_the_reference_always_comes_first() -> None:
     assert parse_cases("loss-40,late-join") == ("fault-free", "late-join", "loss-40")
-    assert parse_cases("all")[0] == "fault-free" and len(parse_cases("all")) == 9
+    assert parse_cases("all")[0] == "fault-free" and len(parse_cases("all")) == 10  # 6 faults + 4 loss rates
     with pytest.raises(UserError, match="unknown case"):
         parse_cases("loss-50")
     proc = subprocess.run([sys.executable, "-m", "gcs.cli", "bench", "faults", "--cases", "nope"],
