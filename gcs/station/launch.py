@@ -37,6 +37,18 @@ def _key_pipe(signing: SigningConfig) -> int:
     return read
 
 
+
+def stop_child(p: "subprocess.Popen[bytes] | None") -> None:
+    """SIGTERM a child process (it may write what it counted), SIGKILL it if it does not go in 5 s."""
+    if p is None or p.poll() is not None:
+        return
+    p.terminate()
+    try:
+        p.wait(5.0)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(5.0)
+
 class SimulatedVehicles:
     """The vehicle simulator as a child process; a context manager that always stops it."""
 
@@ -90,14 +102,7 @@ class SimulatedVehicles:
 
     def stop(self) -> None:
         p, self.process = self.process, None
-        if p is None or p.poll() is not None:
-            return
-        p.terminate()
-        try:
-            p.wait(5.0)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5.0)
+        stop_child(p)
 
     def __enter__(self) -> "SimulatedVehicles":
         self.start()
@@ -154,13 +159,7 @@ class LossyLink:
     def stop(self) -> dict[str, Any] | None:
         """Stop it (SIGTERM: it writes its counts) and read the counts."""
         p, self.process = self.process, None
-        if p is not None and p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5.0)
+        stop_child(p)
         if self.stats is None and self.stats_file.exists():
             self.stats = json.loads(self.stats_file.read_text())
         return self.stats
