@@ -21,7 +21,7 @@ from vehicle_sim.homes import homes_on_line
 from vehicle_sim.probe import Probe
 from vehicle_sim.setpoints import euler_to_quaternion
 
-SPEEDUP = 10.0
+SPEEDUP = 5.0  # 10 vehicles at 10x made the fleet loop fall behind its clock on a busy 2-core machine
 N = 10
 FLYING = range(2, 9)        # airborne at 10 m when the tests start
 GROUNDED, DISARMED, SILENT = 1, 9, 10   # armed on the ground / never armed / never heard a GCS heartbeat
