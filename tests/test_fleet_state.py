@@ -163,7 +163,8 @@ def test_over_a_jittery_link_fixes_are_kept_in_measurement_order_and_dated_by_th
     # time_boot through the least delay of the last second, its age is short only by that least delay.
     assert np.mean(true_ages) > 0.08
     assert abs(float(np.mean(errors))) < 0.4 * float(np.mean(true_ages))
-    assert float(np.max(np.abs(errors))) < 0.2  # half the jitter
+    # Once the offset has a second of fixes behind it (the first ones know only their own delay):
+    assert float(np.max(np.abs(errors[10:]))) < 0.2  # half the jitter
 
 
 # ------------------------------------------------------------------ impossible telemetry
