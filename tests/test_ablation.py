@@ -63,6 +63,26 @@ def test_an_interrupted_ablation_resumes_without_rerunning(baseline_folder, tmp_
     assert "+regroup-top50" in text and "AHPSODE" in text
 
 
+def test_a_reading_interrupted_halfway_keeps_its_runs_and_runs_only_the_rest(baseline_folder, tmp_path):
+    base = read_baseline(baseline_folder, seed=4)
+    whole, _ = run_ablation(base, tmp_path / "whole", readings=["ide-constant-F"], runs=2, seed=4)
+    seen = []
+
+    def stop(record) -> None:
+        seen.append(record)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_ablation(base, tmp_path / "out", readings=["ide-constant-F"], runs=2, seed=4, on_result=stop)
+    assert len(read_runs_csv(tmp_path / "out" / "ide-constant-F" / "runs.csv.partial")) == 3
+    started, ran = [], []
+    again, _ = run_ablation(base, tmp_path / "out", readings=["ide-constant-F"], runs=2, seed=4,
+                            on_start=lambda name, n: started.append(n), on_result=ran.append)  # fmt: skip
+    assert started == [1] and len(ran) == 1  # 2 functions x 2 runs, 3 kept
+    assert [(r.better, r.worse, r.median_ratio) for r in again] == [(r.better, r.worse, r.median_ratio) for r in whole]
+
+
 def test_baseline_seed_and_reading_names_are_checked(baseline_folder):
     with pytest.raises(UserError, match="not seeded from --seed 0"):
         read_baseline(baseline_folder, seed=0)

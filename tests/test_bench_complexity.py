@@ -8,7 +8,6 @@ bad options are one error line. Nothing here asserts a time.
 
 from __future__ import annotations
 
-import sys
 from fractions import Fraction
 
 import numpy as np
@@ -28,6 +27,7 @@ from gcs.bench.complexity import (
     time_run,
 )
 from gcs.errors import UserError
+from cli_main import run_main
 
 # x after n rounds of the report's loop, printed with %.17g by the loop compiled from C
 # (gcc, glibc libm): ``x=x+x; x=x/2; x=x*x; x=sqrt(x); x=log(x); x=exp(x); x=x/(x+2)``.
@@ -157,17 +157,6 @@ def test_notes_state_the_budget_and_the_thread_limit(small_report):
 
 
 # ------------------------------------------------------------------------------------ CLI
-def run_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from gcs.cli import main
-
-    monkeypatch.setattr(sys, "argv", ["formation", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = exc.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.mark.parametrize(

@@ -24,6 +24,7 @@ from gcs.bench.campaign import (
 )
 from gcs.bench.report import display_name, summarize, summary_markdown, write_outputs
 from gcs.errors import UserError
+from cli_main import run_main
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ALGS = ("spso", "ahpsode")
@@ -306,17 +307,6 @@ def test_function_and_algorithm_lists():
 
 
 # ----------------------------------------------------------------------------------------- CLI
-def run_main(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from gcs.cli import main
-
-    monkeypatch.setattr(sys, "argv", ["formation", *args])
-    code = 0  # main() returns normally after --help
-    try:
-        main()
-    except SystemExit as exc:
-        code = exc.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.mark.parametrize(

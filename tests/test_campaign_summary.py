@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from gcs.bench.report import (
     write_outputs,
 )
 from gcs.errors import UserError
+from cli_main import run_main
 
 
 def campaign(values: dict[str, dict[int, list[float]]], dim: int = 30, profile: str = "default") -> CampaignResult:
@@ -230,16 +230,7 @@ def test_profiles_are_series_and_old_files_without_a_profile_column_are_default(
 
 # ------------------------------------------------------------------------------------- CLI
 def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from gcs.cli import main
-
-    monkeypatch.setattr(sys, "argv", ["formation", "bench", "cec2017-summary", *args])
-    code = 0
-    try:
-        main()
-    except SystemExit as exc:
-        code = exc.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
+    return run_main(monkeypatch, capsys, "bench", "cec2017-summary", *args)
 
 
 def test_cli_merges_folders_into_out(monkeypatch, capsys, folders, tmp_path):

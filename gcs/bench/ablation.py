@@ -12,7 +12,8 @@ initial populations). For each reading the summary gives
   in place of the default, beside the baseline's and the paper's.
 
 Each reading's runs go into ``OUT/READING/runs.csv``; a reading whose file already holds its
-runs is not run again, so an interrupted ablation resumes where it stopped.
+runs is not run again, and the runs an interrupted reading left in ``runs.csv.partial`` are
+kept, so an interrupted ablation resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -24,8 +25,9 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from gcs.bench.campaign import CampaignConfig, RunRecord, run_campaign, run_seed
+from gcs.bench.campaign import CampaignConfig, RunRecord, plan, run_campaign, run_seed
 from gcs.bench.campaign_folder import read_runs_csv
+from gcs.bench.campaign_resume import PARTIAL_CSV, PARTIAL_HISTORIES, find_done_runs, foreign_partial_rows
 from gcs.bench.report import Summary, display_name, write_runs_csv
 from gcs.errors import UserError
 from gcs.optim.profiles import READINGS, affected_algorithms, parse_profile
@@ -207,12 +209,21 @@ def run_ablation(
         folder = out / reading
         variant = load_reading(folder, config)
         if variant is None:
-            if on_start is not None:
-                on_start(reading, len(config.algorithms) * len(config.functions) * runs)
             folder.mkdir(parents=True, exist_ok=True)
+            specs = plan(config)
+            foreign = foreign_partial_rows(specs, folder)
+            if foreign:
+                raise UserError(
+                    f"{folder / PARTIAL_CSV} holds {foreign} runs of another ablation "
+                    "(other seed, runs or baseline?); give the options it began with, or another --out"
+                )
+            done = find_done_runs(specs, [folder])
+            if on_start is not None:
+                on_start(reading, len(specs) - len(done))
             result = run_campaign(
                 config, workers=workers, scheduler=scheduler, on_result=on_result,
-                partial_csv=folder / "runs.csv.partial",
+                partial_csv=folder / PARTIAL_CSV, partial_histories=folder / PARTIAL_HISTORIES,
+                done=done,
             )  # fmt: skip
             write_runs_csv(result.records, folder / "runs.csv")
             seconds[reading] = result.seconds

@@ -31,7 +31,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -425,55 +425,85 @@ def run_campaign(
     scheduler: str | None = None,
     on_result: Callable[[RunRecord], None] | None = None,
     partial_csv: str | os.PathLike[str] | None = None,
+    partial_histories: str | os.PathLike[str] | None = None,
+    done: Mapping[tuple[str, int, int], tuple[RunRecord, np.ndarray | None]] | None = None,
 ) -> CampaignResult:
     """Run every run of ``config`` and collect records and histories in plan order.
 
     ``workers`` local processes (1: this process) unless ``scheduler`` names a Dask scheduler.
     ``on_result`` is called as each run completes (e.g. a progress bar). If ``partial_csv`` is
-    given, completed runs are appended to it as they arrive (completion order), so an
-    interrupted campaign leaves its finished runs there; it is deleted when the campaign ends.
+    given, completed runs are appended to it as they arrive (completion order), and their
+    histories to ``partial_histories`` (one ``np.save`` array per row), so an interrupted
+    campaign leaves its finished runs there; both are deleted when the campaign ends.
+
+    ``done`` holds runs already made, by ``(algorithm, function, run)``
+    (:func:`gcs.bench.campaign_resume.find_done_runs`): they are not run again, and go first
+    into the partial files. A (algorithm, function) with a run whose history is not known
+    has no entry in ``histories``.
     """
     if workers < 1:
         raise UserError(f"--workers must be at least 1, got {workers}")
     specs = plan(config)
-    if scheduler is None:
+    finished: dict[tuple[str, int, int], tuple[RunRecord, np.ndarray | None]] = dict(done or {})
+    todo = [s for s in specs if (s.algorithm, s.function, s.run) not in finished]
+    outcomes: Iterator[Outcome]
+    if not todo:
+        outcomes = _in_process(todo, config.data_dir)
+    elif scheduler is None:
         check_data(config)
-        outcomes: Iterator[Outcome] = (
-            _in_process(specs, config.data_dir)
+        outcomes = (
+            _in_process(todo, config.data_dir)
             if workers == 1
-            else _process_pool(specs, config.data_dir, workers)
+            else _process_pool(todo, config.data_dir, workers)
         )
     else:
-        outcomes = _dask(specs, config.data_dir, scheduler)
+        outcomes = _dask(todo, config.data_dir, scheduler)
 
     start = time.perf_counter()
-    done: dict[tuple[str, int, int], Outcome] = {}
-    partial = None
+    partial = histories_file = None
     writer = None
     if partial_csv is not None:
         partial = open(partial_csv, "w", newline="", encoding="utf-8")
         writer = csv.DictWriter(partial, fieldnames=RUN_COLUMNS)
         writer.writeheader()
+        if partial_histories is not None:
+            histories_file = open(partial_histories, "wb")
+
+    def keep(record: RunRecord, history: np.ndarray | None) -> None:
+        if writer is not None and partial is not None:
+            writer.writerow(record.row())
+            if histories_file is not None:
+                empty = history is None
+                np.save(histories_file, np.empty(0) if empty else np.asarray(history, dtype=float))
+                histories_file.flush()
+            partial.flush()
+
     try:
+        for s in specs:
+            key = (s.algorithm, s.function, s.run)
+            if key in finished:
+                keep(*finished[key])
         for record, history in outcomes:
-            done[(record.algorithm, record.function, record.run)] = (record, history)
-            if writer is not None and partial is not None:
-                writer.writerow(record.row())
-                partial.flush()
+            finished[(record.algorithm, record.function, record.run)] = (record, history)
+            keep(record, history)
             if on_result is not None:
                 on_result(record)
     finally:
         outcomes.close()  # shuts a pool or a client down, also on Ctrl-C
         if partial is not None:
             partial.close()
+        if histories_file is not None:
+            histories_file.close()
     seconds = time.perf_counter() - start
-    if partial_csv is not None:
-        Path(partial_csv).unlink(missing_ok=True)
+    for path in (partial_csv, partial_histories):
+        if path is not None:
+            Path(path).unlink(missing_ok=True)
 
-    records = [done[(s.algorithm, s.function, s.run)][0] for s in specs]
-    histories = {
-        (alg, fid): np.stack([done[(alg, fid, r)][1] for r in range(config.runs)])
-        for alg in config.algorithms
-        for fid in config.functions
-    }
+    records = [finished[(s.algorithm, s.function, s.run)][0] for s in specs]
+    histories = {}
+    for alg in config.algorithms:
+        for fid in config.functions:
+            runs = [finished[(alg, fid, r)][1] for r in range(config.runs)]
+            if all(h is not None for h in runs):
+                histories[(alg, fid)] = np.stack(runs)
     return CampaignResult(config, records, histories, seconds)

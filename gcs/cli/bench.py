@@ -55,6 +55,18 @@ def cec2017_command(
         "Algorithm 1 read literally), default+READING or paper-READING (ablation); "
         "`formation bench profiles` lists the readings.",
     ),
+    resume: bool = typer.Option(
+        False,
+        "--resume",
+        help="Go on with the campaign in --out: keep the runs it holds (runs.csv, or the "
+        "runs.csv.partial an interrupted campaign left) that this one plans, run the rest.",
+    ),
+    reuse: Optional[list[Path]] = typer.Option(
+        None,
+        help="Also take planned runs from this campaign folder (repeatable): a run is taken when "
+        "algorithm, parameters, function, D, pop, generations and seed agree, so a default "
+        "campaign's SDE serves --profile paper.",
+    ),
 ) -> None:
     """Run a CEC 2017 campaign (the paper's Tables 4, 5, 14, 15); write its results.
 
@@ -86,7 +98,14 @@ def cec2017_command(
         check_scheduler_address,
         parse_algorithms,
         parse_functions,
+        plan,
         run_campaign,
+    )
+    from gcs.bench.campaign_resume import (
+        PARTIAL_CSV,
+        PARTIAL_HISTORIES,
+        find_done_runs,
+        foreign_partial_rows,
     )
     from gcs.bench.report import summary_tables, write_outputs
     from gcs.errors import UserError
@@ -112,9 +131,25 @@ def cec2017_command(
     suffix = "" if profile == "default" else f"-{profile}"
     folder = out if out is not None else Path("results") / f"cec2017-D{dim}{suffix}"
     make_output_folder(folder)
+    specs = plan(config)
+    if (folder / PARTIAL_CSV).exists():
+        if not resume:
+            raise UserError(
+                f"{folder} holds the {PARTIAL_CSV} of an unfinished campaign: add --resume to go "
+                "on with it, or choose another --out"
+            )
+        foreign = foreign_partial_rows(specs, folder)
+        if foreign:
+            raise UserError(
+                f"--resume: {folder / PARTIAL_CSV} holds {foreign} runs this campaign does not "
+                "plan (other options or seed?); resume with the options it began with, or choose "
+                "another --out"
+            )
+    sources = ([folder] if resume else []) + list(reuse or [])
+    done = find_done_runs(specs, sources)
 
     console = Console(stderr=True)
-    total = len(config.algorithms) * len(config.functions) * config.runs
+    total = len(specs)
     if scheduler:
         where = f"Dask at {scheduler}"
     else:
@@ -124,6 +159,9 @@ def cec2017_command(
         f"functions × {runs} runs, pop {pop}, {generations} generations, "
         f"profile {profile}, on {where}"
     )
+    if sources:
+        console.print(f"{len(done)} of {total} runs taken from {', '.join(map(str, sources))}; "
+                      f"{total - len(done)} to run")
     with Progress(
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
@@ -132,7 +170,7 @@ def cec2017_command(
         TimeRemainingColumn(),
         console=console,
     ) as progress:
-        task = progress.add_task("runs", total=total)
+        task = progress.add_task("runs", total=total - len(done))
 
         def advance(record) -> None:
             description = f"{record.algorithm} F{record.function}"
@@ -143,14 +181,18 @@ def cec2017_command(
             workers=n_workers,
             scheduler=scheduler,
             on_result=advance,
-            partial_csv=folder / "runs.csv.partial",
+            partial_csv=folder / PARTIAL_CSV,
+            partial_histories=folder / PARTIAL_HISTORIES,
+            done=done,
         )
     write_outputs(result, folder)
     stdout = stdout_console()
     for table in summary_tables(result, width=stdout.width):
         stdout.print(table)
     stdout.print(
-        f"{total} runs in {result.seconds:.1f} s; "
+        f"{total - len(done)} runs in {result.seconds:.1f} s"
+        + (f" ({len(done)} taken from earlier campaigns)" if done else "")
+        + "; "
         f"results in {folder}/ (runs.csv, summary.md, convergence.npz, plots)"
     )
 
