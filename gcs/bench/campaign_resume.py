@@ -27,8 +27,10 @@ import numpy as np
 
 from gcs.bench.campaign import RunRecord, RunSpec
 from gcs.bench.campaign_folder import read_runs_csv
+from gcs.bench.peers import PEERS
 from gcs.bench.report import DEFAULT_PROFILE, series_label
 from gcs.errors import UserError
+from gcs.optim.profiles import profile_params
 
 PARTIAL_CSV = "runs.csv.partial"
 """Where a campaign appends each finished run's row as it arrives."""
@@ -42,9 +44,6 @@ RunKey = tuple[str, int, int]
 
 def same_computation(spec: RunSpec, row: dict[str, str]) -> bool:
     """Whether a ``runs.csv`` row is the planned run ``spec`` (see the module docstring)."""
-    from gcs.bench.peers import PEERS
-    from gcs.optim.profiles import profile_params
-
     try:
         if (
             row["algorithm"] != spec.algorithm
