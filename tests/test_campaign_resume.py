@@ -176,6 +176,7 @@ def test_cli_resume_runs_only_the_rest_and_writes_the_whole_campaign(monkeypatch
     code, out, err = run_main(monkeypatch, capsys, *TINY_ARGS, "--out", str(tmp_path), "--resume")
     assert code == 0, err
     assert "4 of 12 runs taken" in " ".join(err.split())
+    assert "for the 8 runs made here; 4 runs were taken from earlier campaigns" in (tmp_path / "summary.md").read_text()
     with open(tmp_path / "runs.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     got = sorted((r["algorithm"], int(r["function"]), int(r["run"]), float(r["best_value"])) for r in rows)

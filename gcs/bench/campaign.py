@@ -163,6 +163,8 @@ class CampaignResult:
     """Best-so-far value per generation, shape ``(runs, generations + 1)``, per (algorithm, fid)."""
     seconds: float
     """Wall time of the whole campaign."""
+    reused: int = 0
+    """How many of the runs were taken from earlier campaigns (``done``) rather than run here."""
 
 
 # ------------------------------------------------------------------------------ option parsing
@@ -506,4 +508,4 @@ def run_campaign(
             runs = [finished[(alg, fid, r)][1] for r in range(config.runs)]
             if all(h is not None for h in runs):
                 histories[(alg, fid)] = np.stack(runs)
-    return CampaignResult(config, records, histories, seconds)
+    return CampaignResult(config, records, histories, seconds, reused=len(specs) - len(todo))

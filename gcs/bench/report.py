@@ -112,6 +112,8 @@ class CampaignRuns:
     """Wall time of the campaign, when known."""
     run_seconds: float = 0.0
     """Sum of the runs' wall times."""
+    reused: int = 0
+    """Runs taken from earlier campaigns (``--resume``/``--reuse``): not in ``seconds``."""
     sources: tuple[str, ...] = ()
     """The folders it was read from."""
     left_out: tuple[int, ...] = ()
@@ -149,6 +151,7 @@ def as_runs(result: CampaignLike) -> CampaignRuns:
         seed=cfg.seed,
         seconds=result.seconds,
         run_seconds=float(sum(r.seconds for r in result.records)),
+        reused=result.reused,
     )
 
 
@@ -517,6 +520,10 @@ def summary_markdown(result: CampaignLike, reference: str | None = None) -> str:
         f"Wall time {runs.seconds:.1f} s." if runs.seconds is not None
         else f"Runs' time {runs.run_seconds:.1f} s."
     )  # fmt: skip
+    if runs.reused:
+        made = len(runs.rows) - runs.reused
+        timing = (f"Wall time {runs.seconds:.1f} s for the {made} runs made here; {runs.reused} runs were "
+                  "taken from earlier campaigns (--resume/--reuse; their own times are in runs.csv).")  # fmt: skip
     seed = f", base seed {runs.seed}" if runs.seed is not None else ""
     lines = [
         f"# CEC 2017 campaign, D = {runs.dim}",
