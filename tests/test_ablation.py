@@ -98,3 +98,39 @@ def test_the_paper_row_reruns_only_what_the_paper_profile_changes(baseline_folde
     assert {r["profile"] for r in variant} == {"paper"}
     assert {r["algorithm"] for r in variant} == {"spso", "ide", "ahpsode"}
     assert {r.algorithm for r in rows} == {"spso", "ide", "ahpsode"}
+
+
+def test_a_row_takes_the_runs_another_reading_already_made(baseline_folder, tmp_path):
+    base = read_baseline(baseline_folder, seed=4)
+    run_ablation(base, tmp_path / "out", readings=["ide-constant-F"], runs=2, seed=4)
+    made = []
+    run_ablation(base, tmp_path / "out", readings=["paper"], runs=2, seed=4, on_result=made.append)
+    # the paper profile's IDE is ide-constant-F's IDE, bit for bit: only SPSO and AHPSODE run
+    assert {r.algorithm for r in made} == {"spso", "ahpsode"} and len(made) == 8
+    ide = lambda reading: sorted(  # noqa: E731
+        (r["function"], r["run"], r["error"]) for r in read_runs_csv(tmp_path / "out" / reading / "runs.csv")
+        if r["algorithm"] == "ide"
+    )
+    assert ide("paper") == ide("ide-constant-F")
+
+
+def test_literal_baselines_gives_the_paper_profile_to_all_but_ahpsode(baseline_folder, tmp_path):
+    base = read_baseline(baseline_folder, seed=4)
+    paper_rows, _ = run_ablation(base, tmp_path / "out", readings=["paper"], runs=2, seed=4)
+    made = []
+    rows, _ = run_ablation(base, tmp_path / "out", readings=["literal-baselines"], runs=2, seed=4,
+                           on_result=made.append)  # fmt: skip
+    assert made == []  # every run is the paper row's
+    assert {r.algorithm for r in rows} == {"spso", "ide"}
+    # the counts: SPSO and IDE as in the paper row, AHPSODE as in the baseline
+    errors = {}
+    for folder, algs in ((baseline_folder, {"ahpsode"}), (tmp_path / "out" / "paper", {"spso", "ide"})):
+        for r in read_runs_csv(folder / "runs.csv"):
+            if r["algorithm"] in algs:
+                errors.setdefault(r["algorithm"], {}).setdefault(int(r["function"]), []).append(float(r["error"]))
+    means = np.array([[np.mean(errors[a][f]) for a in base.algorithms] for f in base.functions])
+    expected = [int((means[i] == means[i].min())[j]) for j in range(3) for i in range(2)]
+    got = rows[0].counts
+    assert list(got) == [sum(expected[j * 2:(j + 1) * 2]) for j in range(3)]
+    text = ablation_markdown(base, rows, 2, {})
+    assert "paper profile but AHPSODE" in text

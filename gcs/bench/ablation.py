@@ -13,7 +13,9 @@ initial populations). For each reading the summary gives
 
 Each reading's runs go into ``OUT/READING/runs.csv``; a reading whose file already holds its
 runs is not run again, and the runs an interrupted reading left in ``runs.csv.partial`` are
-kept, so an interrupted ablation resumes where it stopped.
+kept, so an interrupted ablation resumes where it stopped. A run another reading of ``OUT``
+already made is taken from there (:mod:`gcs.bench.campaign_resume`): the ``paper`` row's IDE
+is ``ide-constant-F``'s IDE, ``literal-baselines`` is the ``paper`` row without AHPSODE.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ PAPER_TABLE_4_SUM: Mapping[int, Mapping[str, int]] = {
     50: {"spso": 0, "sde": 0, "apso": 2, "ade": 0, "ahpsode": 22, "hpsoga": 4, "ide": 0, "pio": 1},
 }
 """The SUM row of the paper's Table 4 (functions on which each algorithm has the best mean)."""
+
+LITERAL_BASELINES = "literal-baselines"
+"""The ablation row that gives the paper profile to every algorithm but AHPSODE."""
 
 Errors = dict[tuple[str, int], dict[int, float]]
 """``(algorithm, function) -> {run: error}``."""
@@ -114,11 +119,15 @@ class ReadingEffect:
 def variant_of(name: str) -> tuple[str, tuple[str, ...]]:
     """The profile of an ablation row and the algorithms it changes.
 
-    ``name`` is a reading (profile ``default+name``) or ``paper`` (every reading of the paper
-    profile at once; the algorithms it leaves alone are the baseline's runs, bit for bit).
+    ``name`` is a reading (profile ``default+name``), ``paper`` (every reading of the paper
+    profile at once; the algorithms it leaves alone are the baseline's runs, bit for bit) or
+    ``literal-baselines`` (the paper profile for every algorithm but AHPSODE, which keeps the
+    defaults: were the paper's baselines run as Table 3 reads, and its AHPSODE not?).
     """
-    if name == "paper":
+    if name in ("paper", LITERAL_BASELINES):
         changed = [a for r in parse_profile("paper").readings for a in affected_algorithms(r)]
+        if name == LITERAL_BASELINES:
+            changed = [a for a in changed if a != "ahpsode"]
         return "paper", tuple(dict.fromkeys(changed))
     return f"default+{name}", affected_algorithms(name)
 
@@ -217,7 +226,7 @@ def run_ablation(
                     f"{folder / PARTIAL_CSV} holds {foreign} runs of another ablation "
                     "(other seed, runs or baseline?); give the options it began with, or another --out"
                 )
-            done = find_done_runs(specs, [folder])
+            done = find_done_runs(specs, [folder, *sorted(p for p in out.iterdir() if p.is_dir() and p != folder)])
             if on_start is not None:
                 on_start(reading, len(specs) - len(done))
             result = run_campaign(
@@ -233,8 +242,8 @@ def run_ablation(
 
 
 def validate_readings(text: str) -> tuple[str, ...]:
-    """``all`` (every reading, then ``paper``) or a comma list of reading names and ``paper``."""
-    names = [r.name for r in READINGS] + ["paper"]
+    """``all`` (every reading, then ``paper`` and ``literal-baselines``) or a comma list of them."""
+    names = [r.name for r in READINGS] + ["paper", LITERAL_BASELINES]
     if text.strip().lower() == "all":
         return tuple(names)
     chosen = tuple(dict.fromkeys(p.strip() for p in text.split(",") if p.strip()))
@@ -258,7 +267,8 @@ def ablation_markdown(baseline: Baseline, rows: Sequence[ReadingEffect], runs: i
         f"row), pop {baseline.pop}, {baseline.generations} generations. "
         "Ratio: median over the functions of the mean error with the reading divided by "
         "the mean error with the default; below 1 the reading helps. The row 'paper' applies "
-        "every reading of the paper profile at once.",
+        "every reading of the paper profile at once; 'literal-baselines' applies it to every "
+        "algorithm but AHPSODE, which keeps the defaults.",
         "",
         "| reading | algorithm | better | worse | median ratio | seconds |",
         "|---|---|---|---|---|---|",
@@ -281,6 +291,6 @@ def ablation_markdown(baseline: Baseline, rows: Sequence[ReadingEffect], runs: i
         if r.reading in seen:
             continue
         seen.add(r.reading)
-        label = "paper profile" if r.reading == "paper" else f"+{r.reading}"
+        label = {"paper": "paper profile", LITERAL_BASELINES: "paper profile but AHPSODE"}.get(r.reading, f"+{r.reading}")
         lines.append(f"| {label} | " + " | ".join(str(c) for c in r.counts) + " |")
     return "\n".join(lines) + "\n"

@@ -651,7 +651,8 @@ def ablation_command(
         ..., help="Folder of a finished default-profile campaign (its runs.csv) to compare with."
     ),
     readings: str = typer.Option(
-        "all", help="Comma-separated readings and/or paper (every reading at once), or all."
+        "all", help="Comma-separated readings and/or paper (every reading at once), literal-baselines "
+        "(the paper profile for all but AHPSODE), or all."
     ),
     runs: int = typer.Option(5, help="Runs per algorithm and function (the first N of the baseline)."),
     seed: int = typer.Option(0, help="The baseline campaign's --seed (checked against its runs)."),
