@@ -118,9 +118,9 @@ def test_literal_baselines_gives_the_paper_profile_to_all_but_ahpsode(baseline_f
     base = read_baseline(baseline_folder, seed=4)
     paper_rows, _ = run_ablation(base, tmp_path / "out", readings=["paper"], runs=2, seed=4)
     made = []
-    rows, _ = run_ablation(base, tmp_path / "out", readings=["literal-baselines"], runs=2, seed=4,
+    rows, seconds = run_ablation(base, tmp_path / "out", readings=["literal-baselines"], runs=2, seed=4,
                            on_result=made.append)  # fmt: skip
-    assert made == []  # every run is the paper row's
+    assert made == [] and seconds == {}  # every run is the paper row's: none made, no time
     assert {r.algorithm for r in rows} == {"spso", "ide"}
     # the counts: SPSO and IDE as in the paper row, AHPSODE as in the baseline
     errors = {}

@@ -235,7 +235,8 @@ def run_ablation(
                 done=done,
             )  # fmt: skip
             write_runs_csv(result.records, folder / "runs.csv")
-            seconds[reading] = result.seconds
+            if result.reused < len(specs):  # the wall time of the runs made here
+                seconds[reading] = result.seconds
             variant = errors_of(result.records)
         rows.extend(effects(baseline, reading, variant, runs))
     return rows, seconds
