@@ -403,6 +403,11 @@ def test_summary_sets_our_means_against_the_papers_as_ratios():
     rows = paper_rows(s)
     assert rows[0][:2] == ["F1", "Paper mean"] and rows[0][2] == "1.59E+08"
     assert rows[1][2:] == ["2", "1"] and rows[3][2:] == ["1", "2"]
+    # the last two rows: per algorithm the median ratio and on how many functions ours is lower
+    s = Summary(("ahpsode", "spso"), (1, 4), 30, 2, np.array([[0.5 * 1.59e8, 3 * 4.1e8], [0.25 * 558.0, 1250.0]]), np.ones((2, 2)))
+    rows = paper_rows(s)
+    assert rows[-2] == ["All", "Median ours / paper", "0.375", "2.5"]
+    assert rows[-1] == ["", "Functions below 1", "2/2", "0/2"]
 
 
 def test_pool_workers_exit_when_the_campaign_is_killed(tmp_path):

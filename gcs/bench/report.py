@@ -337,12 +337,19 @@ def paper_rows(summary: Summary) -> list[list[str]]:
     """Rows ``[F-k, Paper mean, …]`` and ``["", Ours / paper, …]`` for the functions the paper has."""
     paper = paper_values(summary.dim)
     rows = []
+    ratios: list[list[float]] = [[] for _ in summary.algorithms]
     for i, fid in enumerate(summary.functions):
         ref = [paper.get((fid, "mean", algorithm_of(a))) for a in summary.algorithms]
         if all(v is None for v in ref):
             continue
         rows.append([f"F{fid}", "Paper mean", *(format_value(v) if v else "–" for v in ref)])
         rows.append(["", "Ours / paper", *(f"{m / v:.3g}" if v else "–" for m, v in zip(summary.mean[i], ref))])
+        for j, (m, v) in enumerate(zip(summary.mean[i], ref)):
+            if v:
+                ratios[j].append(m / v)
+    if rows:
+        rows.append(["All", "Median ours / paper", *(f"{np.median(r):.3g}" if r else "–" for r in ratios)])
+        rows.append(["", "Functions below 1", *(f"{sum(x < 1 for x in r)}/{len(r)}" if r else "–" for r in ratios)])
     return rows
 
 
