@@ -218,6 +218,36 @@ def _violation_integral(
     return value
 
 
+def _least_distance2(a: np.ndarray, b: np.ndarray, c: np.ndarray, T: float, out: np.ndarray) -> np.ndarray:
+    """``c + t* (2b + a t*)`` at the closest-approach time ``t* = clip(−b/a, 0, T)``, into ``out``.
+
+    The squared least distance on each segment, in place; the operations round exactly like
+    ``c + t (2b + a t)`` (sign flips being exact), so every caller gets the same values."""
+    s = np.maximum(a, 1e-300)
+    np.divide(b, s, out=s)
+    np.maximum(s, -T, out=s)
+    np.minimum(s, 0.0, out=s)  # s = −t*
+    np.multiply(a, s, out=out)
+    np.subtract(b + b, out, out=out)  # 2b + a t*
+    out *= s
+    return np.subtract(c, out, out=out)  # c + t* (2b + a t*)
+
+
+def _guarded_violation(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, d2: np.ndarray, T: float, limit: float | np.ndarray, above: bool
+) -> np.ndarray:
+    """Eq. (20)'s penalty of each violated segment: the exact integral
+    (:func:`_violation_integral`) plus the guard ``T · max_t g(t)``, ``d2`` the squared extreme
+    distance (least for ``above=False``, greatest otherwise)."""
+    value = _violation_integral(a, b, c, T, limit, above)
+    depth = np.sqrt(np.maximum(d2, 0.0))  # the extreme distance
+    depth -= limit
+    np.abs(depth, out=depth)  # max_t g(t) of the violated constraint
+    depth *= T
+    value += depth
+    return value
+
+
 def distance_below_integral(r0: np.ndarray, w: np.ndarray, T: float, D: float) -> np.ndarray:
     """``∫_0^T max(0, D − |r0 + w t|) dt``, exact, for arrays ``(..., 3)``."""
     a, b, c = _quadratic(np.asarray(r0, float), np.asarray(w, float))
@@ -594,15 +624,7 @@ class HorizonCost:
             np.einsum("xch,ch->xh", wr, wr[0], out=q[:2])  # a = w·w, b = r·w
             a, b, c, d2 = q
             limit2 = con.limit2[k] if con.per_row else con.limit2
-            two_b = b + b  # (as in _violations: the least distance at t* = clip(−b/a, 0, T))
-            s = np.maximum(a, 1e-300)
-            np.divide(b, s, out=s)
-            np.maximum(s, -T, out=s)
-            np.minimum(s, 0.0, out=s)  # s = −t*
-            np.multiply(a, s, out=d2)
-            np.subtract(two_b, d2, out=d2)  # 2b + a t*
-            d2 *= s
-            np.subtract(c, d2, out=d2)  # c + t* (2b + a t*)
+            _least_distance2(a, b, c, T, out=d2)
             hit = (d2 < limit2).nonzero()[0]
             if hit.size:
                 kept.append((q[:, hit], member[hit], k[hit]))
@@ -612,12 +634,7 @@ class HorizonCost:
         member = np.concatenate([h[1] for h in kept])
         limit = con.limit[np.concatenate([h[2] for h in kept])] if con.per_row else con.limit
         a, b, c, d2 = q
-        value = _violation_integral(a, b, c, T, limit, False)
-        depth = np.sqrt(np.maximum(d2, 0.0))  # the least distance
-        depth -= limit
-        np.abs(depth, out=depth)  # max_t g(t) of the violated constraint
-        depth *= T
-        value += depth  # + the guard T · max_t g(t)
+        value = _guarded_violation(a, b, c, d2, T, limit, False)
         return con.count * np.bincount(member, weights=value, minlength=pop)
 
     def _violations(
@@ -655,21 +672,12 @@ class HorizonCost:
         limit, limit2 = con.limit, con.limit2
         if con.per_row:
             limit, limit2 = limit[k], limit2[k]
-        # (the operations below round exactly like c + t (2b + a t), sign flips being exact)
-        two_b = b + b
-        if con.below:  # the minimum, at the clipped closest-approach time t* = clip(−b/a, 0, T)
-            s = np.maximum(a, 1e-300)
-            np.divide(b, s, out=s)
-            np.maximum(s, -T, out=s)
-            np.minimum(s, 0.0, out=s)  # s = −t*
-            np.multiply(a, s, out=d2)
-            np.subtract(two_b, d2, out=d2)  # 2b + a t*
-            d2 *= s
-            np.subtract(c, d2, out=d2)  # c + t* (2b + a t*)
+        if con.below:  # the minimum, at the clipped closest-approach time
+            _least_distance2(a, b, c, T, out=d2)
             hit = (d2 < limit2).nonzero()[0]
         else:  # the maximum, at an endpoint (the distance is convex in t)
             np.multiply(a, T, out=d2)
-            d2 += two_b
+            d2 += b + b
             d2 *= T
             d2 += c
             np.maximum(d2, c, out=d2)  # max(c, c + T (2b + aT))
@@ -681,12 +689,7 @@ class HorizonCost:
             idx = idx[hit]
             if con.per_row:
                 limit = limit[hit]
-        value = _violation_integral(a, b, c, T, limit, not con.below)
-        depth = np.sqrt(np.maximum(d2, 0.0))  # the extreme distance
-        depth -= limit
-        np.abs(depth, out=depth)  # max_t g(t) of the violated constraint
-        depth *= T
-        value += depth  # + the guard T · max_t g(t)
+        value = _guarded_violation(a, b, c, d2, T, limit, not con.below)
         return con.count * np.bincount(idx % pop, weights=value, minlength=pop)
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
