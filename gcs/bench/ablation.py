@@ -29,7 +29,7 @@ import numpy as np
 
 from gcs.bench.campaign import CampaignConfig, RunRecord, plan, run_campaign, run_seed
 from gcs.bench.campaign_folder import read_runs_csv
-from gcs.bench.campaign_resume import PARTIAL_CSV, PARTIAL_HISTORIES, find_done_runs, foreign_partial_rows
+from gcs.bench.campaign_resume import PARTIAL_CSV, PARTIAL_HISTORIES, find_done_runs, refuse_foreign_partial
 from gcs.bench.report import Summary, display_name, write_runs_csv
 from gcs.errors import UserError
 from gcs.optim.profiles import READINGS, affected_algorithms, parse_profile
@@ -220,12 +220,10 @@ def run_ablation(
         if variant is None:
             folder.mkdir(parents=True, exist_ok=True)
             specs = plan(config)
-            foreign = foreign_partial_rows(specs, folder)
-            if foreign:
-                raise UserError(
-                    f"{folder / PARTIAL_CSV} holds {foreign} runs of another ablation "
-                    "(other seed, runs or baseline?); give the options it began with, or another --out"
-                )
+            refuse_foreign_partial(
+                specs, folder,
+                "of another ablation (other seed, runs or baseline?); give the options it began with, or another --out",
+            )  # fmt: skip
             done = find_done_runs(specs, [folder, *sorted(p for p in out.iterdir() if p.is_dir() and p != folder)])
             if on_start is not None:
                 on_start(reading, len(specs) - len(done))

@@ -185,3 +185,10 @@ def foreign_partial_rows(specs: Sequence[RunSpec], folder: str | os.PathLike[str
             foreign += 1
     return foreign
 
+
+def refuse_foreign_partial(specs: Sequence[RunSpec], folder: str | os.PathLike[str], advice: str) -> None:
+    """A one-line ``UserError`` (ending in ``advice``) if ``folder/runs.csv.partial`` holds runs
+    this plan does not make: going on would overwrite them."""
+    foreign = foreign_partial_rows(specs, folder)
+    if foreign:
+        raise UserError(f"{Path(folder) / PARTIAL_CSV} holds {foreign} runs {advice}")

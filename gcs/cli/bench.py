@@ -105,7 +105,7 @@ def cec2017_command(
         PARTIAL_CSV,
         PARTIAL_HISTORIES,
         find_done_runs,
-        foreign_partial_rows,
+        refuse_foreign_partial,
     )
     from gcs.bench.report import summary_tables, write_outputs
     from gcs.errors import UserError
@@ -138,13 +138,11 @@ def cec2017_command(
                 f"{folder} holds the {PARTIAL_CSV} of an unfinished campaign: add --resume to go "
                 "on with it, or choose another --out"
             )
-        foreign = foreign_partial_rows(specs, folder)
-        if foreign:
-            raise UserError(
-                f"--resume: {folder / PARTIAL_CSV} holds {foreign} runs this campaign does not "
-                "plan (other options or seed?); resume with the options it began with, or choose "
-                "another --out"
-            )
+        refuse_foreign_partial(
+            specs, folder,
+            "this campaign does not plan (other options or seed?); resume with the options it "
+            "began with, or choose another --out",
+        )  # fmt: skip
     sources = ([folder] if resume else []) + list(reuse or [])
     done = find_done_runs(specs, sources)
 
