@@ -107,10 +107,11 @@ class ChildCommand:
 
 
 class Station(ChildCommand):
-    """``formation connect`` against vehicles sending to 127.0.0.1:``port``."""
+    """``formation connect`` against vehicles sending to 127.0.0.1:``port``, writing into ``out``
+    itself (``--overwrite``: a benchmark's case folder is its own, read back from there)."""
 
     def __init__(self, port: int, out: Path, *extra: str, scenario: str = NINE, speedup: float = SPEEDUP) -> None:
-        super().__init__(["connect", f"udpin:127.0.0.1:{port}", "--scenario", scenario, "--out", str(out),
+        super().__init__(["connect", f"udpin:127.0.0.1:{port}", "--scenario", scenario, "--out", str(out), "--overwrite",
                           "--speedup", str(speedup), "--ready-timeout", "60", "--max-horizons", "60", *extra], out)
 
 

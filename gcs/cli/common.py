@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Iterable
 
 from gcs.errors import UserError
 
@@ -27,6 +27,43 @@ def make_output_folder(folder: Path, option: str = "--out") -> None:
             pass
     except OSError as exc:
         raise UserError(f"{option} {folder}: cannot write there: {exc.strerror or exc}") from None
+
+
+def holds_any(folder: Path, names: Iterable[str]) -> bool:
+    """Whether ``folder`` holds a file (or anything) of one of ``names``."""
+    return any(folder.joinpath(n).exists() or folder.joinpath(n).is_symlink() for n in names)
+
+
+def new_results_folder(folder: Path, names: Iterable[str], option: str = "--out") -> tuple[Path, bool]:
+    """An output folder for results that must never replace earlier ones (a flight: it cannot be
+    made again). ``folder`` itself when it holds none of ``names`` (the files these results
+    write), else the first of its numbered siblings ``FOLDER-2``, ``FOLDER-3``, ... that holds
+    none; made as :func:`make_output_folder` makes one. Returns the folder and whether this call
+    created it (so that a start that fails can take it away again with :func:`remove_if_empty`)."""
+    names = tuple(names)
+    existed = folder.is_dir()
+    make_output_folder(folder, option)  # a file in the way or no write access: the line names --out FOLDER
+    if not holds_any(folder, names):
+        return folder, not existed
+    base = folder if folder.name not in ("", ".", "..") else folder.resolve()
+    n = 2
+    while True:
+        candidate = base.with_name(f"{base.name}-{n}")
+        if not candidate.exists():
+            make_output_folder(candidate, option)
+            return candidate, True
+        if candidate.is_dir() and not holds_any(candidate, names):
+            make_output_folder(candidate, option)
+            return candidate, False
+        n += 1
+
+
+def remove_if_empty(folder: Path) -> None:
+    """Take away a folder this run created if nothing was written in it."""
+    try:
+        folder.rmdir()
+    except OSError:  # not empty, or already gone
+        pass
 
 
 def stdout_console() -> "Console":

@@ -7,6 +7,13 @@
   (ours, ArduPilot SITL, real copters).
 * ``sim``: the simulated vehicles alone.
 
+Output folders: a flight cannot be made again, so a command never replaces an earlier one. When
+``--out`` (or the default ``results/run-<scenario>/``, ``results/connect-<scenario>/``) already
+holds a flight's files, the new one goes into the first free numbered sibling, ``FOLDER-2``,
+``FOLDER-3``, ...; ``--overwrite`` replaces the earlier files instead, and only once the link is
+open. Nothing is written before the link is open: a start that fails (a port in use) leaves
+every file as it was and takes away the folder it made.
+
 Exit codes: 0 the formation was reached with no D_safe breach; 1 not reached, a vehicle not
 ready or lost, or a breach; 2 bad input; 130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM.
 
@@ -30,7 +37,7 @@ import typer
 
 from gcs.errors import UserError
 
-from .common import make_output_folder, stdout_console
+from .common import make_output_folder, new_results_folder, remove_if_empty, stdout_console
 
 DEFAULT_SCENARIO = "table10-line-to-circle-9"
 ON_INTERRUPT = ("hold", "land")
@@ -38,6 +45,39 @@ LAND_TIMEOUT = 120.0
 """Seconds (of the run's clock) an interrupted run waits for its vehicles to land and disarm."""
 HOLD_TIME = 0.5
 """Seconds of zero-velocity setpoints an interrupted run sends before it goes silent."""
+STATION_FILES = ("flight.tlog", "horizons.csv", "report.json", "report.md", "flight_paths.png", "flight_separation.png")
+"""What the ground station writes in its output folder (the figures: :data:`gcs.station.figures.FIGURES`)."""
+RUN_FILES = STATION_FILES + ("homes.json", "vehicles.log", "relay.log", "relay.json", "relay.tlog")
+"""What ``formation run`` writes there: the station's files, the simulator's and the lossy link's."""
+
+
+class OutputFolder:
+    """Where a flight's files go: ``path``; ``created`` when this command made it (a start that
+    fails takes it away again); ``kept`` the folder asked for when it holds an earlier flight;
+    ``replace`` the files to remove there once the link is open (with ``--overwrite``)."""
+
+    def __init__(self, requested: Path, files: tuple[str, ...], overwrite: bool) -> None:
+        self.kept: Optional[Path] = None
+        self.replace: tuple[str, ...] = files if overwrite else ()
+        if overwrite:
+            self.created = not requested.is_dir()
+            make_output_folder(requested)
+            self.path = requested
+        else:
+            self.path, self.created = new_results_folder(requested, files)
+            if self.path != requested:
+                self.kept = requested
+
+    def link_failed(self) -> None:
+        if self.created:
+            remove_if_empty(self.path)
+
+    def link_open(self) -> None:
+        for name in self.replace:
+            try:
+                (self.path / name).unlink(missing_ok=True)
+            except IsADirectoryError:  # writing it will fail with a line naming it
+                pass
 
 
 def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float], max_horizons: Optional[int],
@@ -119,11 +159,12 @@ def _after_interrupt(station, action: str) -> str:
     return "landing (not every vehicle disarmed)"
 
 
-def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, options, speedup: float, quiet: bool,
+def _fly(link_urls: list[str], scenario, systems: list[int], out: OutputFolder, options, speedup: float, quiet: bool,
          forward: Optional[str], context: dict, signing=None, before=None, after=None, on_interrupt: str = "hold") -> int:
-    """Run the ground station on ``link_url`` and write every output; the exit code.
-    ``after()``, called once the link is closed, returns more entries for the report;
-    ``on_interrupt``: ``hold`` or ``land`` the fleet on Ctrl-C or SIGTERM."""
+    """Run the ground station on ``link_urls`` and write every output in ``out.path``; the exit code.
+    Nothing is written before the link is open.
+    ``before(link)`` runs once it is; ``after()``, called once the link is closed, returns more
+    entries for the report; ``on_interrupt``: ``hold`` or ``land`` the fleet on Ctrl-C or SIGTERM."""
     from gcs.flight_log import audit_setpoints, flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
@@ -134,15 +175,28 @@ def _fly(link_urls: list[str], scenario, systems: list[int], folder: Path, optio
     link_url = " ".join(link_urls)
     console = stdout_console()
     err = typer.echo
+    folder = out.path
     tlog_path = folder / "flight.tlog"
-    tlog_path.unlink(missing_ok=True)
     clock = Clock(speedup)
-    tlog = TlogWriter(tlog_path)
     try:
-        link = open_link(link_urls, tlog=tlog, clock=clock.now, forward=forward, signing=signing)
+        link = open_link(link_urls, clock=clock.now, forward=forward, signing=signing)
     except OSError as exc:
-        tlog.close()
+        out.link_failed()
         raise UserError(f"cannot open {link_url}: {exc.strerror or exc}") from None
+    except BaseException:
+        out.link_failed()
+        raise
+    try:  # only now is anything of an earlier flight replaced (--overwrite)
+        out.link_open()
+        tlog = TlogWriter(tlog_path, append=False)
+    except BaseException:
+        link.close()
+        raise
+    for one in getattr(link, "links", [link]):
+        one.tlog = tlog
+    if out.kept is not None and not quiet:
+        console.print(f"{out.kept}/ holds an earlier flight, which is kept: this one goes into {folder}/",
+                      highlight=False)
 
     def on_event(t: float, text: str) -> None:
         if not quiet or text.startswith("SAFETY") or text.startswith("failed"):
@@ -340,7 +394,8 @@ def _rate(metrics: dict) -> str:
 
 def run(
     scenario: str = typer.Argument(DEFAULT_SCENARIO, help="A scenario .toml file or a shipped scenario's name."),
-    out: Optional[Path] = typer.Option(None, "--out", show_default="results/run-<scenario name>", help="Output folder."),
+    out: Optional[Path] = typer.Option(None, "--out", show_default="results/run-<scenario name>", help="Output folder (holding an earlier flight: the first free FOLDER-2, FOLDER-3, ...)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier flight in the output folder (once the link is open); without it that flight is kept and this one goes into FOLDER-2, FOLDER-3, ..."),
     speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second (vehicles and ground station)."),
     port: int = typer.Option(14550, "--port", help="Ground-station UDP port on 127.0.0.1 (0: any free port)."),
     arm_delay: Optional[float] = typer.Option(None, "--arm-delay", show_default="the simulator's", help="Seconds after boot before the simulated vehicles can arm (their EKF)."),
@@ -374,28 +429,30 @@ def run(
     _check_arm_delay(arm_delay)
     options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
     link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
-    folder = out if out is not None else Path("results") / f"run-{sc.name}"
-    make_output_folder(folder)
     if not 0 <= port <= 65535:
         raise UserError(f"--port must be 0..65535, got {port}")
     if port == 0:  # find a free port now, so the vehicles can be told where to send
         probe = Link("udpin:127.0.0.1:0")
         port = probe.local_address[1]
         probe.close()
+    signing = _signing(signing_key_file)
+    output = OutputFolder(out if out is not None else Path("results") / f"run-{sc.name}", RUN_FILES, overwrite)
+    folder = output.path
     systems = list(range(1, sc.n_vehicles + 1))
     relay = None
-    if link_settings is not None:
-        relay = LossyLink(port, folder, up=link_settings["up"], down=link_settings["down"],
-                          seed=sc.seed if link_seed is None else link_seed, time_scale=speedup)
     vehicles = None
-    signing = _signing(signing_key_file)
     context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)",
                "signing": "required" if signing else "off"}
     started = {}
 
-    def start_vehicles(link) -> None:
-        nonlocal vehicles
-        vehicles_port = relay.start() if relay is not None else port
+    def start_vehicles(link) -> None:  # the link is open: the vehicles (or the lossy link) send to its port
+        nonlocal vehicles, relay
+        gcs_port = link.local_address[1]
+        vehicles_port = gcs_port
+        if link_settings is not None:
+            relay = LossyLink(gcs_port, folder, up=link_settings["up"], down=link_settings["down"],
+                              seed=sc.seed if link_seed is None else link_seed, time_scale=speedup)
+            vehicles_port = relay.start()
         vehicles = SimulatedVehicles(homes_under_starts(sc), vehicles_port, folder, speedup=speedup,
                                      arm_delay=arm_delay, seed=sc.seed, signing=signing)
         vehicles.start()
@@ -407,7 +464,7 @@ def run(
         return {"lossy_link": relay.stop()}
 
     try:
-        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, folder, options, speedup, quiet, forward, context, signing,
+        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, output, options, speedup, quiet, forward, context, signing,
                     before=start_vehicles, after=stop_relay, on_interrupt=on_interrupt)
     finally:
         if vehicles is not None:
@@ -422,7 +479,8 @@ def connect(
     urls: list[str] = typer.Argument(..., help="Where the vehicles are, one or more: udpin:127.0.0.1:14550 (they send to us), udpout:HOST:PORT, tcp:HOST:PORT."),
     scenario: str = typer.Option(DEFAULT_SCENARIO, "--scenario", help="The scenario to fly."),
     sysids: Optional[str] = typer.Option(None, "--sysids", show_default="1..N", help="Comma-separated system ids, vehicle 1 first."),
-    out: Optional[Path] = typer.Option(None, "--out", show_default="results/connect-<scenario name>", help="Output folder."),
+    out: Optional[Path] = typer.Option(None, "--out", show_default="results/connect-<scenario name>", help="Output folder (holding an earlier flight: the first free FOLDER-2, FOLDER-3, ...)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier flight in the output folder (once the link is open); without it that flight is kept and this one goes into FOLDER-2, FOLDER-3, ..."),
     speedup: float = typer.Option(1.0, "--speedup", help="Only for vehicles simulated faster than real time (SITL --speedup)."),
     encoder: str = typer.Option("velocity", "--encoder", help="velocity or attitude."),
     land: bool = typer.Option(False, "--land", help="Land the vehicles once the formation is reached."),
@@ -449,12 +507,11 @@ def connect(
     options = _options(speedup, encoder, land, tolerance, max_horizons, ready_timeout, no_stage,
                        lost_after=lost_after, min_vehicles=min_vehicles, discover_timeout=discover_timeout)
     systems = _parse_sysids(sysids, sc.n_vehicles)
-    folder = out if out is not None else Path("results") / f"connect-{sc.name}"
-    make_output_folder(folder)
     signing = _signing(signing_key_file)
+    output = OutputFolder(out if out is not None else Path("results") / f"connect-{sc.name}", STATION_FILES, overwrite)
     context = {"scenario": sc.name, "command": "connect", "vehicles": " ".join(urls),
                "signing": "required" if signing else "off"}
-    code = _fly(list(urls), sc, systems, folder, options, speedup, quiet, forward, context, signing, on_interrupt=on_interrupt)
+    code = _fly(list(urls), sc, systems, output, options, speedup, quiet, forward, context, signing, on_interrupt=on_interrupt)
     if code:
         raise typer.Exit(code)
 
