@@ -3,7 +3,8 @@
 URLs, as pymavlink and MAVProxy spell them:
 
 * ``udpin:HOST:PORT``: bind there and answer whoever sends (a ground station's usual end;
-  ArduPilot SITL ``--serial0 udpclient:HOST:PORT`` sends to it).
+  ArduPilot SITL ``--serial0 udpclient:HOST:PORT`` sends to it). Port 0 takes a free port,
+  which :attr:`Link.url` then names. A port in use raises OSError (EADDRINUSE), the socket closed.
 * ``udpout:HOST:PORT``: send to that address from an ephemeral port, and answer whoever else
   talks to us too (a vehicle's end, like SITL's udpclient).
 * ``tcp:HOST:PORT``: connect as a client (SITL's default ``tcp:127.0.0.1:5760``).
@@ -113,11 +114,17 @@ class Link:
             self.remote = self.sock.getpeername()[:2]
         else:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            if self.url.kind == "udpin":
-                self.sock.bind((self.url.host, self.url.port))
-            else:
-                self.sock.bind((self.url.host if self.url.host.startswith("127.") else "", 0))
-                self.remote = (self.url.host, self.url.port)
+            try:
+                if self.url.kind == "udpin":
+                    self.sock.bind((self.url.host, self.url.port))  # EADDRINUSE: another ground station has it
+                else:
+                    self.sock.bind((self.url.host if self.url.host.startswith("127.") else "", 0))
+                    self.remote = (self.url.host, self.url.port)
+            except OSError:
+                self.sock.close()  # the caller gets the error, not a socket left open
+                raise
+            if self.url.kind == "udpin" and self.url.port == 0:  # the port the OS gave: where to send
+                self.url = LinkURL("udpin", self.url.host, self.sock.getsockname()[1])
             self.sock.setblocking(False)
             # A whole fleet's streams arrive here: the default buffer (~200 kB) holds only a few
             # hundred datagrams, which a planning pause of the ground station can overflow.

@@ -14,6 +14,11 @@ holds a flight's files, the new one goes into the first free numbered sibling, `
 open. Nothing is written before the link is open: a start that fails (a port in use) leaves
 every file as it was and takes away the folder it made.
 
+Ports: ``run`` starts its own vehicles, so its ground station takes a free UDP port on
+127.0.0.1 unless ``--port`` names one; 14550, where MAVProxy and QGroundControl listen, stays
+theirs. ``connect`` listens where its URL says (by convention ``udpin:127.0.0.1:14550``); a port
+in use is one ``error:`` line saying who most likely holds it and what to do.
+
 Exit codes: 0 the formation was reached with no D_safe breach; 1 not reached, a vehicle not
 ready or lost, or a breach; 2 bad input; 130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM.
 
@@ -26,8 +31,10 @@ and the report is written whatever ended the run (an interrupt, a failure, an in
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
+import socket
 import sys
 import time
 from pathlib import Path
@@ -49,6 +56,9 @@ STATION_FILES = ("flight.tlog", "horizons.csv", "report.json", "report.md", "fli
 """What the ground station writes in its output folder (the figures: :data:`gcs.station.figures.FIGURES`)."""
 RUN_FILES = STATION_FILES + ("homes.json", "vehicles.log", "relay.log", "relay.json", "relay.tlog")
 """What ``formation run`` writes there: the station's files, the simulator's and the lossy link's."""
+BUSY_PORT = ("UDP port {port} on {host} is in use, most likely by another ground station (MAVProxy, "
+             "QGroundControl, or another formation run or connect)")
+"""What a bind that failed with EADDRINUSE most likely means, for the error line."""
 
 
 class OutputFolder:
@@ -78,6 +88,33 @@ class OutputFolder:
                 (self.path / name).unlink(missing_ok=True)
             except IsADirectoryError:  # writing it will fail with a line naming it
                 pass
+
+
+def _busy_udpin(urls: list[str]):
+    """The first ``udpin`` URL whose port is taken (the one that made opening the link fail)."""
+    from mavlink_bridge.link import parse_url
+
+    udpin = [u for u in map(parse_url, urls) if u.kind == "udpin"]
+    for u in udpin:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind((u.host, u.port))
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    return u
+    return udpin[0] if len(udpin) == 1 else None
+
+
+def _connect_busy_line(url) -> str:
+    other = 14551 if url.port != 14551 else 14560
+    return (f"cannot open {url}: " + BUSY_PORT.format(port=url.port, host=url.host)
+            + f": close it, or listen on another port that the vehicles send to (udpin:{url.host}:{other}; "
+            f"MAVProxy can pass them on with --out udp:{url.host}:{other})")
+
+
+def _run_busy_line(url) -> str:
+    return (f"--port {url.port}: " + BUSY_PORT.format(port=url.port, host=url.host)
+            + ": close it, pass another --port, or leave --port out (run then takes a free port)")
 
 
 def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float], max_horizons: Optional[int],
@@ -160,16 +197,17 @@ def _after_interrupt(station, action: str) -> str:
 
 
 def _fly(link_urls: list[str], scenario, systems: list[int], out: OutputFolder, options, speedup: float, quiet: bool,
-         forward: Optional[str], context: dict, signing=None, before=None, after=None, on_interrupt: str = "hold") -> int:
+         forward: Optional[str], context: dict, signing=None, before=None, after=None, on_interrupt: str = "hold",
+         busy_line=_connect_busy_line) -> int:
     """Run the ground station on ``link_urls`` and write every output in ``out.path``; the exit code.
-    Nothing is written before the link is open.
+    Nothing is written before the link is open (a port in use: ``busy_line(url)`` is the error).
     ``before(link)`` runs once it is; ``after()``, called once the link is closed, returns more
     entries for the report; ``on_interrupt``: ``hold`` or ``land`` the fleet on Ctrl-C or SIGTERM."""
     from gcs.flight_log import audit_setpoints, flight_metrics, load_flight, setpoint_rates
     from gcs.station.clock import Clock
     from gcs.station.mission import GroundStation
     from gcs.station.report import link_report, write_horizons_csv, write_report
-    from mavlink_bridge.link import open_link
+    from mavlink_bridge.link import Link, open_link
     from mavlink_bridge.tlog import TlogWriter
 
     link_url = " ".join(link_urls)
@@ -182,10 +220,15 @@ def _fly(link_urls: list[str], scenario, systems: list[int], out: OutputFolder, 
         link = open_link(link_urls, clock=clock.now, forward=forward, signing=signing)
     except OSError as exc:
         out.link_failed()
+        busy = _busy_udpin(link_urls) if exc.errno == errno.EADDRINUSE else None
+        if busy is not None:
+            raise UserError(busy_line(busy)) from None
         raise UserError(f"cannot open {link_url}: {exc.strerror or exc}") from None
     except BaseException:
         out.link_failed()
         raise
+    if isinstance(link, Link):
+        link_url = str(link.url)  # with udpin port 0: the port it was given
     try:  # only now is anything of an earlier flight replaced (--overwrite)
         out.link_open()
         tlog = TlogWriter(tlog_path, append=False)
@@ -397,7 +440,7 @@ def run(
     out: Optional[Path] = typer.Option(None, "--out", show_default="results/run-<scenario name>", help="Output folder (holding an earlier flight: the first free FOLDER-2, FOLDER-3, ...)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an earlier flight in the output folder (once the link is open); without it that flight is kept and this one goes into FOLDER-2, FOLDER-3, ..."),
     speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second (vehicles and ground station)."),
-    port: int = typer.Option(14550, "--port", help="Ground-station UDP port on 127.0.0.1 (0: any free port)."),
+    port: Optional[int] = typer.Option(None, "--port", show_default="a free port", help="Ground-station UDP port on 127.0.0.1 (0: a free one, as by default; 14550 is MAVProxy's and QGroundControl's)."),
     arm_delay: Optional[float] = typer.Option(None, "--arm-delay", show_default="the simulator's", help="Seconds after boot before the simulated vehicles can arm (their EKF)."),
     encoder: str = typer.Option("velocity", "--encoder", help="velocity (SET_POSITION_TARGET_LOCAL_NED) or attitude (SET_ATTITUDE_TARGET)."),
     land: bool = typer.Option(False, "--land", help="Land the vehicles once the formation is reached."),
@@ -422,19 +465,14 @@ def run(
     report.json ("lossy_link") and relay.json, what it received in relay.tlog."""
     from gcs.scenario import load_scenario
     from gcs.station.launch import LossyLink, SimulatedVehicles, homes_under_starts
-    from mavlink_bridge.link import Link
 
     sc = load_scenario(scenario)
     on_interrupt = _check_on_interrupt(on_interrupt)
     _check_arm_delay(arm_delay)
     options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
     link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
-    if not 0 <= port <= 65535:
+    if port is not None and not 0 <= port <= 65535:
         raise UserError(f"--port must be 0..65535, got {port}")
-    if port == 0:  # find a free port now, so the vehicles can be told where to send
-        probe = Link("udpin:127.0.0.1:0")
-        port = probe.local_address[1]
-        probe.close()
     signing = _signing(signing_key_file)
     output = OutputFolder(out if out is not None else Path("results") / f"run-{sc.name}", RUN_FILES, overwrite)
     folder = output.path
@@ -464,8 +502,8 @@ def run(
         return {"lossy_link": relay.stop()}
 
     try:
-        code = _fly([f"udpin:127.0.0.1:{port}"], sc, systems, output, options, speedup, quiet, forward, context, signing,
-                    before=start_vehicles, after=stop_relay, on_interrupt=on_interrupt)
+        code = _fly([f"udpin:127.0.0.1:{port or 0}"], sc, systems, output, options, speedup, quiet, forward, context,
+                    signing, before=start_vehicles, after=stop_relay, on_interrupt=on_interrupt, busy_line=_run_busy_line)
     finally:
         if vehicles is not None:
             vehicles.stop()
