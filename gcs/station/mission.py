@@ -9,9 +9,11 @@ unacknowledged commands and streams each vehicle's current setpoint at ``setpoin
 The closed loop (:meth:`GroundStation.fly_rhc`): every horizon T it takes the positions actually
 received, dead-reckons them over the time the plan will take (measured, smoothed), plans with
 the AHPSODE-RHC (:class:`gcs.rhc.RecedingHorizonController`), checks the planned segments
-against D_safe exactly (:func:`gcs.safety.check_plan`) and sends the plan only when it is safe;
-otherwise every vehicle is told to stop. The flown separation is watched in the telemetry as it
-arrives and any breach fails the run.
+against the copters' real dynamics with the one safety gate (:class:`gcs.safety.SafetyGate`) and
+sends what the gate lets through. Every setpoint streamed (10 Hz) passes the gate again on the
+latest telemetry (its fast layer): a pair whose predicted paths would come under D_safe is
+slowed, braked or sent apart before it happens. The flown separation is watched in the
+telemetry as it arrives; each breach episode is reported once and fails the run.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from threadpoolctl import threadpool_limits
 
 from gcs.assignment import assign_targets
 from gcs.rhc import Obstacle, RecedingHorizonController, RHCConfig
-from gcs.safety import check_plan, yield_scales
+from gcs.safety import FleetSnapshot, GateDecision, SafetyGate
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import GUIDED, LAND, MAV
@@ -80,9 +82,16 @@ class StationOptions:
     lost_after: float = 3.0
     """Seconds of silence after which a vehicle is declared lost."""
     separation_margin: float | None = None
-    """Metres added to D_safe in what is planned and checked before it is sent (None: D_safe/2).
-    A copter lags its setpoints, so the flown paths stray from the planned segments; the margin
-    keeps that stray inside the plan's room. The flight is still judged against D_safe itself."""
+    """Metres added to D_safe in what the planner plans for (None: D_safe/2), so that its plans
+    leave the gate room; the gate itself checks D_safe on the predicted paths with margins from
+    the dynamics and the latency, and the flight is judged against D_safe."""
+    missed_setpoints: int = 2
+    """Consecutive setpoints the link may drop: the gate checks each set held for one period and
+    for this many more, then braked."""
+    gate: bool = True
+    """False only in tests that must see what an unguarded station does (a breach)."""
+    deadlock_after: float = 8.0
+    """Seconds without progress, with the gate holding vehicles back, that make a deadlock."""
     min_vehicles: int | None = None
     """Start with this many of the scenario's vehicles if the others are not heard within
     ``discover_timeout``; they join when they appear. None: wait for all of them."""
@@ -126,6 +135,14 @@ class FlightOutcome:
     reconfigure_started: float | None = None
     reconfigure_ended: float | None = None
     plans_refused: int = 0
+    gate_interventions: int = 0
+    """Setpoint sets (horizon plans and 10 Hz streams) the gate changed before they were sent."""
+    gate_unsafe: int = 0
+    """Sets for which even the gate's best (brake, evade) was predicted under D_safe."""
+    deadlocks: list[str] = field(default_factory=list)
+    """What the station did about each deadlock it detected."""
+    breach_episodes: list[dict] = field(default_factory=list)
+    """Each breach seen live, once: pair, from, to, least distance."""
     losses: list[tuple[float, int]] = field(default_factory=list)
     """(time, system) of every vehicle declared lost."""
     joins: list[tuple[float, int]] = field(default_factory=list)
@@ -166,7 +183,15 @@ class GroundStation:
         self._on_event = on_event
         self._on_horizon = on_horizon
         self._velocity: dict[int, np.ndarray] = {}
-        """Current velocity setpoint of each system (scenario frame); streamed by :meth:`pump`."""
+        """Desired velocity of each system (scenario frame); streamed through the gate by :meth:`pump`."""
+        self._sent: dict[int, np.ndarray] = {}
+        """The last velocity each system was sent (after the gate): what it is flying now."""
+        self.gate = SafetyGate(scenario.controller.d_safe, VehicleLimits().response())
+        """The one safety gate; its copter model gets the vehicles' limits once they are read."""
+        self._open_breaches: dict[tuple[int, int], dict] = {}
+        self._unsafe_said = -math.inf
+        self.priority: list[int] = list(self.systems)
+        """Right of way in the gate, first = keeps going (the leader first while reconfiguring)."""
         self._next_heartbeat = -math.inf
         self._next_setpoints = -math.inf
         self._attitude = AttitudeLoop()
@@ -226,7 +251,15 @@ class GroundStation:
                 self.event(f"vehicle {v.system}: {record.text}")
 
     def _stream_setpoints(self) -> None:
-        for s, v in self._velocity.items():
+        """Send every desired setpoint through the gate's fast layer (held one period, or the
+        periods a lossy link may drop, then braked), then to the wire."""
+        if not self._velocity:
+            return
+        systems = list(self._velocity)
+        period = 1.0 / self.options.setpoint_rate
+        holds = (period, period * (1 + self.options.missed_setpoints))
+        sent = self.guard(systems, np.stack([self._velocity[s] for s in systems]), holds).velocities
+        for s, v in zip(systems, sent):
             if self.options.encoder == "attitude":
                 state = self.fleet.vehicles[s]
                 if state.yaw is None:  # a tilt at a guessed heading could go anywhere: send nothing
@@ -237,13 +270,48 @@ class GroundStation:
                 msg = velocity_setpoint(self.link.mav, s, enu_to_ned(v))
             if self.link.send(msg, s):
                 self.outcome.setpoints_sent[s] += 1
+                self._sent[s] = v.copy()
+
+    def snapshot(self, systems: list[int], now: float) -> FleetSnapshot:
+        """What the gate knows of ``systems`` now: dead-reckoned positions, velocities, what each was sent."""
+        vs = self.fleet.vehicles
+        ages = np.array([now - (vs[s].fix_time if vs[s].fix_time is not None else -math.inf) for s in systems])
+        return FleetSnapshot(
+            positions=self._positions(systems, now),
+            velocities=np.stack([vs[s].velocity for s in systems]),
+            commands=np.stack([self._sent.get(s, np.zeros(3)) for s in systems]),
+            fix_ages=np.minimum(ages, 10.0),
+        )
+
+    def guard(self, systems: list[int], proposal: np.ndarray, holds: tuple[float, ...]) -> GateDecision:
+        """The one gate on ``proposal`` (N, 3) for ``systems``; lost and joining vehicles and the
+        scenario's obstacles kept clear of. Counts what it changed; says when it cannot make a set safe."""
+        now = self.clock.now()
+        gate = self.gate
+        gate.obstacles = tuple(self.scenario.obstacles) + self._extra_obstacles(now)
+        rank = {s: k for k, s in enumerate(self.priority)}
+        gate.priority = sorted(range(len(systems)), key=lambda i: (rank.get(systems[i], len(rank)), i))
+        if not self.options.gate:  # test-only: what an unguarded station would send
+            return GateDecision(proposal, True, math.inf, None, np.zeros(len(systems), int), gate.d_safe, True)
+        decision = gate.filter(self.snapshot(systems, now), proposal, holds)
+        if decision.intervened:
+            self.outcome.gate_interventions += 1
+        if not decision.ok:
+            self.outcome.gate_unsafe += 1
+            if now - self._unsafe_said >= 1.0:
+                self._unsafe_said = now
+                self.event(f"safety gate: no safe setpoints for every vehicle; {decision.describe(systems)}")
+        return decision
 
     def _watch_separation(self, now: float) -> None:
-        """The least distance between any two vehicles in the air (not the lost), as reported."""
+        """The least distance between any two vehicles in the air (not the lost), as reported;
+        each breach episode (a pair under D_safe) is said once when it starts and kept, with
+        its end and least distance, in ``outcome.breach_episodes``."""
         vs = self.fleet.vehicles
         watched = [s for s in dict.fromkeys([*self._flying_now(), *self.joining])
                    if vs[s].position is not None and vs[s].armed]
         if len(watched) < 2:
+            self.close_breaches(now)
             return
         x = self._positions(watched, now)  # every fix dead-reckoned to one time
         d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
@@ -255,12 +323,40 @@ class GroundStation:
             self.outcome.least_separation = dmin
             self.outcome.least_pair = (watched[i], watched[j])
         d_safe = self.scenario.controller.d_safe
-        if d_safe > 0 and dmin < d_safe and len(self.outcome.breaches) < 100:  # only d_safe = 0 turns it off
-            text = (f"SAFETY BREACH: vehicles {watched[i]} and {watched[j]} {dmin:.3f} m apart "
-                    f"(D_safe {d_safe:g} m) at t = {now - self.t0:.2f} s")
-            if not self.outcome.breaches or self.outcome.breaches[-1].split(" at t")[0] != text.split(" at t")[0]:
+        if not d_safe > 0:  # only d_safe = 0 turns it off
+            return
+        below = {}
+        for a, b in zip(*np.nonzero(np.triu(d < d_safe, 1))):
+            below[(watched[a], watched[b])] = float(d[a, b])
+        t = now - self.t0
+        for key in [k for k in self._open_breaches if k not in below]:
+            self._close_breach(key, t)
+        started = False
+        for key, dist in below.items():
+            ep = self._open_breaches.get(key)
+            if ep is None:
+                ep = self._open_breaches[key] = {"vehicles": list(key), "start_s": t, "end_s": t,
+                                                 "least_m": dist, "time_s": t, "d_safe_m": d_safe}
+                text = (f"SAFETY BREACH: vehicles {key[0]} and {key[1]} {dist:.3f} m apart "
+                        f"(D_safe {d_safe:g} m) at t = {t:.2f} s")
                 self.event(text)
-            self.outcome.breaches.append(text)
+                self.outcome.breaches.append(text)
+                started = True
+            ep["end_s"] = t
+            if dist < ep["least_m"]:
+                ep["least_m"], ep["time_s"] = dist, t
+        if started and self._velocity:  # acted on at once: the gate sends the pair apart now
+            self._stream_setpoints()
+
+    def _close_breach(self, key: tuple[int, int], t: float) -> None:
+        ep = self._open_breaches.pop(key)
+        ep["end_s"] = t
+        self.outcome.breach_episodes.append(ep)
+
+    def close_breaches(self, now: float) -> None:
+        """End every breach episode still open (the flight is over, or fewer than two fly)."""
+        for key in list(self._open_breaches):
+            self._close_breach(key, now - self.t0)
 
     def wait_until(self, condition: Callable[[], bool], timeout: float) -> bool:
         end = self.clock.now() + timeout
@@ -271,7 +367,8 @@ class GroundStation:
         return condition()
 
     def stop_all(self) -> None:
-        """Zero velocity to every vehicle in flight (not the lost), streamed from now on."""
+        """Zero velocity to every vehicle in flight (not the lost), streamed from now on (through
+        the gate, which may still send a vehicle apart from another)."""
         self._velocity = {s: np.zeros(3) for s in self._flying_now()}
         self._stream_setpoints()
 
@@ -324,6 +421,7 @@ class GroundStation:
                 if name in PARAMETERS:
                     limits = limits.with_parameter(name, value)
         self.limits = limits
+        self.gate.response = limits.response()
         silent = [v.system for v in vehicles if not all(n in v.params for n in PARAMETERS)]
         note = f" (ArduPilot defaults for vehicles {_ids(silent)}, which did not answer)" if silent else ""
         self.event(f"vehicle limits: {limits.speed_xy:g} m/s horizontal, {limits.speed_up:g} up, "
@@ -521,8 +619,12 @@ class GroundStation:
         start = self.clock.now()
         within_since: float | None = None
         next_plan = start
+        best_error, progress_at, held_back, last_gate_note = math.inf, start, False, -5
+        if phase != "stage":
+            self.priority = [systems[leader]] + [s for s in systems if s != systems[leader]]
         for k in range(max_horizons):
             self._window_min = math.inf
+            decision: GateDecision | None = None
             self.pump(max(0.0, next_plan - self.clock.now()))
             now = self.clock.now()
             if self.formation is not None:
@@ -569,29 +671,34 @@ class GroundStation:
                 velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 velocities[0] = self.limits.shape(velocities[0], x_plan, targets)
                 velocities[0][stale] = 0.0
-                # The check between the planner and the wire: exactly what will be sent.
-                verdict = check_plan(x_plan, velocities, T, config.d_safe, obstacles)
-                if not verdict.no_worse:
-                    # Shaping changed the controller's checked plan (a vertical cap bends a
-                    # path): slow the vehicles involved until it passes (stopped always does).
-                    scales = yield_scales(x_plan, velocities[0], T, config.d_safe, obstacles)
-                    velocities[0] *= scales[:, None]
-                    slowed = [systems[i] for i in np.flatnonzero(scales < 1.0)]
-                    verdict = check_plan(x_plan, velocities, T, config.d_safe, obstacles)
-                    self.event(f"{phase}: shaped plan slowed for vehicles {_ids(slowed)} to keep clear")
-                planned_min = verdict.least_distance
+                # The one gate between the planner and the wire: the plan held a horizon, then
+                # braked, on the copters' predicted paths. What it lets through is what is sent.
+                decision = self.guard(systems, velocities[0], (T,))
+                planned_min = decision.least_distance
                 if plan.refused:
                     self.outcome.plans_refused += 1
                     self.event(f"{phase}: the optimizer's plan was refused ({plan.proposed.describe()}); "
                                f"flying its safe fallback ({plan.fallback})")
-                if verdict.no_worse:
-                    self._velocity = {s: velocities[0, i].copy() for i, s in enumerate(systems)}
-                    self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
-                    plan_sent = True
-                else:
-                    self.outcome.plans_refused += 1
-                    self.stop_all()
-                    self.event(f"{phase}: plan not sent, {verdict.describe()}; all vehicles told to stop")
+                if decision.intervened:
+                    held_back = held_back or bool(np.any(decision.levels >= 2))
+                    if k - last_gate_note >= 5:
+                        last_gate_note = k
+                        self.event(f"{phase}: safety gate {decision.describe(systems)}")
+                self._velocity = {s: decision.velocities[i].copy() for i, s in enumerate(systems)}
+                self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
+                plan_sent = True
+            # Deadlock: no progress while the gate holds vehicles back. The right of way turns
+            # over (the vehicles held back go first), and the report says so.
+            if erms < best_error - 0.05 * max(tolerance, 1.0):
+                best_error, progress_at = erms, now
+            elif held_back and now - progress_at > self.options.deadlock_after:
+                stuck = [systems[i] for i in decision.changed] if decision is not None else []
+                self.priority = stuck + [s for s in self.priority if s not in stuck]
+                what = (f"{phase}: deadlock (RMS error {erms:.2f} m, no progress for {now - progress_at:.0f} s "
+                        f"with the gate holding vehicles back): right of way given to vehicles {_ids(stuck) or 'none'}")
+                self.outcome.deadlocks.append(what)
+                self.event(what)
+                progress_at, held_back = now, False
             solve_sim = solve_wall * self.clock.speedup
             solve_est = solve_sim if k == 0 else 0.7 * solve_est + 0.3 * solve_sim
             row = HorizonRow(
@@ -683,6 +790,7 @@ class GroundStation:
             self.event(f"failed: {exc}")
             if self._velocity:
                 self.stop_all()
+        self.close_breaches(self.clock.now())
         return self.outcome
 
 

@@ -66,6 +66,10 @@ def report_dict(outcome: FlightOutcome, context: dict[str, Any], metrics: dict[s
         "breaches_live": outcome.breaches[:20],
         "breach_count_live": len(outcome.breaches),
         "plans_refused": outcome.plans_refused,
+        "breach_episodes_live": outcome.breach_episodes,
+        "gate_interventions": outcome.gate_interventions,
+        "gate_unsafe": outcome.gate_unsafe,
+        "deadlocks": outcome.deadlocks,
         "vehicles_lost": [{"t": round(t, 3), "system": s} for t, s in outcome.losses],
         "vehicles_joined": [{"t": round(t, 3), "system": s} for t, s in outcome.joins],
         "final_members": outcome.final_members,
@@ -121,7 +125,17 @@ def report_markdown(d: dict[str, Any]) -> str:
             lines.append(f"- SAFETY BREACH (tlog): vehicles {b['pair']} {b['least']:.3f} m apart at t = {b['time']:.2f} s")
     lines += [
         f"- least separation seen live: {_fmt(d.get('least_separation_live_m'))} m (vehicles {d.get('least_pair_live')})",
-        f"- horizons: {d['horizons']}, plans refused by the safety check: {d['plans_refused']}",
+        f"- horizons: {d['horizons']}, optimizer plans refused by its own check: {d['plans_refused']}",
+        f"- setpoint sets the safety gate changed before sending: {d.get('gate_interventions', 0)}"
+        f" (of which it could not make safe: {d.get('gate_unsafe', 0)})",
+        f"- deadlocks resolved: {len(d.get('deadlocks') or [])}"
+        + "".join(f"\n  - {text}" for text in d.get("deadlocks") or []),
+    ]
+    for ep in d.get("breach_episodes_live") or []:
+        a, b = ep["vehicles"]
+        lines.append(f"- SAFETY BREACH (live): vehicles {a} and {b} under D_safe {ep['d_safe_m']:g} m from "
+                     f"t = {ep['start_s']:.2f} s to {ep['end_s']:.2f} s, least {ep['least_m']:.3f} m at {ep['time_s']:.2f} s")
+    lines += [
         f"- vehicles lost: {_when(d['vehicles_lost'])}; joined late: {_when(d['vehicles_joined'])}",
         f"- setpoints sent per vehicle: {d['setpoints_sent']}",
     ]

@@ -21,14 +21,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gcs.safety.copter import CopterResponse
+
 PARAMETERS = {
     "WPNAV_SPEED": ("speed_xy", 0.01),
     "WPNAV_SPEED_UP": ("speed_up", 0.01),
     "WPNAV_SPEED_DN": ("speed_down", 0.01),
     "WPNAV_ACCEL": ("accel_xy", 0.01),
     "WPNAV_ACCEL_Z": ("accel_z", 0.01),
+    "PSC_JERK_XY": ("jerk_xy", 1.0),
+    "PSC_JERK_Z": ("jerk_z", 1.0),
 }
-"""ArduPilot parameter -> (field, factor to SI): these are in cm/s and cm/s^2."""
+"""ArduPilot parameter -> (field, factor to SI): WPNAV_* are in cm/s and cm/s^2, PSC_JERK_* in m/s^3."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,8 @@ class VehicleLimits:
     speed_down: float = 1.5
     accel_xy: float = 2.5
     accel_z: float = 1.0
+    jerk_xy: float = 5.0
+    jerk_z: float = 5.0
     braking: float = 0.5
     """Fraction of the acceleration the stopping rule counts on (the rest absorbs the lag)."""
     gain: float = 0.7
@@ -52,6 +58,11 @@ class VehicleLimits:
         if not si > 0:
             return self
         return replace(self, **{field: min(getattr(self, field), si)})
+
+    def response(self) -> CopterResponse:
+        """How a copter with these limits flies a velocity setpoint (what the safety gate predicts)."""
+        return CopterResponse(speed_xy=self.speed_xy, speed_up=self.speed_up, speed_down=self.speed_down,
+                              accel_xy=self.accel_xy, accel_z=self.accel_z, jerk_xy=self.jerk_xy, jerk_z=self.jerk_z)
 
     def shape(self, velocities: np.ndarray, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Velocities ``(N, 3)`` (z up) capped by the speed limits and the stopping rule."""

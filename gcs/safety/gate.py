@@ -1,0 +1,317 @@
+"""The safety gate: the one piece that decides which velocity setpoints may be sent.
+
+The planner proposes a velocity for every vehicle; :meth:`SafetyGate.filter` returns what may be
+sent and its verdict. Everything that commands a vehicle calls it: the ground station once per
+horizon on the plan (``hold`` = the horizon) and again at the setpoint rate on what it is about
+to stream (``hold`` = one setpoint period, and the periods a lossy link may drop), ``simulate``
+and the benchmarks on every applied step.
+
+**The rule (a backup-policy check).** A set of setpoints passes when, flown for ``hold`` seconds
+and followed by braking to rest (what every copter does if no further setpoint comes, and what
+the gate itself sends next if nothing better passes), the *predicted* paths of every pair keep
+at least ``d_safe`` apart with each vehicle anywhere inside its uncertainty, and every vehicle
+stays out of every obstacle's keep-out. When a set fails, the vehicle of a failing pair that is
+later in the priority order is slowed (half its proposed velocity), then braked (told zero); its
+partner follows the same steps once the first is braked. This stops: every step changes one level
+of one vehicle, and every vehicle braked passes by definition, since a pair already too close
+for its speed (even both braking it comes under D_safe, as predicted) is held to what braking
+keeps: nothing the gate sends does worse for any pair than braking both, and such a set's
+verdict is ``ok = False`` (said at once, and counted in the report). Braking from now is the path
+checked at the previous call (its setpoint held one period, then braking), so with the vehicles
+inside their stated uncertainty a set that passed once keeps a passing answer every call after:
+*the gate never sends a set whose own backup was not checked*.
+
+**What is predicted.** :class:`gcs.safety.copter.CopterResponse` (ArduPilot's jerk- and
+acceleration-limited shaping, the vehicle's lag and the link's delay, during which the vehicle
+still flies the setpoint it has). With :class:`~gcs.safety.copter.IdealResponse` (the paper's
+model, ``simulate``) the paths are the straight segments and the check is
+:func:`gcs.safety.segments.check_plan`'s, exactly, with :func:`~gcs.safety.segments.yield_scales`
+to slow the vehicles involved.
+
+**The margin, from the dynamics and the latency** (each vehicle's uncertainty; horizontal and
+vertical apart, since copters lag more in climb than in translation):
+
+* ``accel · age²`` for a fix ``age`` seconds old (the vehicle's acceleration unknown within its
+  limit while dead-reckoned, and the velocity error that leaves, braked out at the same limit);
+* ``k · Δv`` for a velocity change ``Δv`` in the vehicle's schedule (from what it flies now to
+  what it is told, and to rest): how far a copter strays from the shaped reference
+  (``TRACKING_XY``, ``TRACKING_Z``, measured on ``vehicle_sim`` against random velocity steps,
+  the worst case with headroom; ``formation bench safety`` prints them again);
+* the spacing of the check's samples (relative speed times half a sample interval).
+
+A pair passes when the horizontal and vertical gaps, each reduced by both uncertainties, still
+make ``d_safe``: ``max(0, d_xy − R_xy,i − R_xy,j)² + max(0, |d_z| − R_z,i − R_z,j)² >= d_safe²``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .copter import CopterResponse, IdealResponse, Prediction
+from .segments import ACCEPT_MARGIN, check_plan, yield_scales
+
+__all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z"]
+
+TRACKING_XY = 0.22
+"""Metres of horizontal tracking error per m/s of horizontal velocity change (0.19 measured)."""
+TRACKING_Z = 2.5
+"""Metres of vertical tracking error per m/s of vertical velocity change (2.2 measured: the
+altitude loop overshoots a climb)."""
+TRACKING_FLOOR = 0.1
+"""Metres of tracking error of a vehicle told to keep its velocity (noise, rounding)."""
+SUBSAMPLES = 4
+"""Checked points between two predicted samples (linear in between)."""
+
+FULL, SLOW, BRAKE = 0, 1, 2
+LEVEL_NAMES = ("as proposed", "slowed", "braked")
+
+
+@dataclass(frozen=True)
+class FleetSnapshot:
+    """What the gate knows of the vehicles at one time (scenario frame, z up, SI units)."""
+
+    positions: np.ndarray
+    """(N, 3) positions, dead-reckoned to the snapshot's time."""
+    velocities: np.ndarray
+    """(N, 3) measured velocities."""
+    commands: np.ndarray
+    """(N, 3) the velocity setpoint each vehicle is flying now (zero: hovering or braking)."""
+    fix_ages: np.ndarray | None = None
+    """(N,) seconds since each fix was measured (None: 0)."""
+    accelerations: np.ndarray | None = None
+    """(N, 3) measured accelerations (None: 0)."""
+
+    @classmethod
+    def still(cls, positions: np.ndarray) -> "FleetSnapshot":
+        x = np.asarray(positions, dtype=float)
+        return cls(x, np.zeros_like(x), np.zeros_like(x))
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """What may be sent and the verdict on it (indices 0-based)."""
+
+    velocities: np.ndarray
+    """(N, 3): the setpoints to send."""
+    ok: bool
+    """The predicted paths of what is sent keep every limit."""
+    least_distance: float
+    """Worst-case predicted least separation of what is sent (m; uncertainties taken off)."""
+    pair: tuple[int, int] | None
+    levels: np.ndarray
+    """(N,) per vehicle: 0 as proposed, 1 slowed, 2 braked (see ``LEVEL_NAMES``)."""
+    d_safe: float
+    proposed_ok: bool
+    """The proposal itself passed."""
+    obstacle_clearance: float = math.inf
+
+    @property
+    def changed(self) -> np.ndarray:
+        return np.flatnonzero(self.levels > FULL)
+
+    @property
+    def intervened(self) -> bool:
+        return bool(np.any(self.levels > FULL))
+
+    def describe(self, names: Sequence[object] | None = None) -> str:
+        """One line: what the gate changed and the predicted least separation."""
+        label = (lambda i: str(names[i])) if names is not None else (lambda i: str(i + 1))
+        parts = []
+        for level in (SLOW, BRAKE):
+            who = [label(i) for i in np.flatnonzero(self.levels == level)]
+            if who:
+                parts.append(f"{LEVEL_NAMES[level]} {', '.join(who)}")
+        what = "; ".join(parts) if parts else "passed as proposed"
+        if self.pair is None:
+            return f"{what} (no pair within reach)"
+        i, j = self.pair
+        verdict = "" if self.ok else ": UNSAFE, the best the gate could do"
+        return (f"{what} (predicted least separation {self.least_distance:.2f} m, vehicles {label(i)} and "
+                f"{label(j)}, vs D_safe {self.d_safe:g} m){verdict}")
+
+
+@dataclass
+class SafetyGate:
+    """The one gate (module docstring). ``response``: how the vehicles fly a setpoint."""
+
+    d_safe: float
+    response: CopterResponse | IdealResponse = field(default_factory=CopterResponse)
+    obstacles: Sequence = ()
+    delay: float = 0.05
+    """Seconds a setpoint takes to reach a vehicle (the uplink), measured or assumed."""
+    priority: Sequence[int] | None = None
+    """Vehicle indices, right of way first (default 0, 1, ...): who keeps going when two conflict."""
+
+    def filter(self, snapshot: FleetSnapshot, proposal: np.ndarray, holds: float | Sequence[float]) -> GateDecision:
+        """What may be sent of ``proposal`` (N, 3) from ``snapshot``, each set checked held for
+        every duration in ``holds`` then braked to rest."""
+        proposal = np.asarray(proposal, dtype=float)
+        holds = (float(holds),) if np.isscalar(holds) else tuple(float(h) for h in holds)
+        if self.response.ideal:
+            return self._filter_ideal(snapshot, proposal, max(holds))
+        return self._filter_copter(snapshot, proposal, holds)
+
+    # ------------------------------------------------------------------ the paper's model
+    def _filter_ideal(self, snap: FleetSnapshot, proposal: np.ndarray, T: float) -> GateDecision:
+        x0 = snap.positions
+        verdict = check_plan(x0, proposal, T, self.d_safe, self.obstacles, margin=ACCEPT_MARGIN)
+        levels = np.zeros(x0.shape[0], dtype=int)
+        sent, proposed_ok = proposal, verdict.no_worse
+        if not verdict.no_worse:
+            scales = yield_scales(x0, proposal, T, self.d_safe, self.obstacles, priority=self.priority)
+            sent = proposal * scales[:, None]
+            levels[scales < 1.0] = SLOW
+            levels[scales == 0.0] = BRAKE
+            verdict = check_plan(x0, sent, T, self.d_safe, self.obstacles, margin=ACCEPT_MARGIN)
+        return GateDecision(sent, bool(verdict.no_worse), verdict.least_distance, verdict.pair, levels,
+                            self.d_safe, proposed_ok, verdict.obstacle_clearance)
+
+    # ------------------------------------------------------------------ a copter's dynamics
+    def _filter_copter(self, snap: FleetSnapshot, proposal: np.ndarray, holds: tuple[float, ...]) -> GateDecision:
+        n = proposal.shape[0]
+        rank = np.empty(n, dtype=int)
+        rank[np.asarray(self.priority if self.priority is not None else range(n), dtype=int)] = np.arange(n)
+        options = np.stack([proposal, 0.5 * proposal, np.zeros_like(proposal)])  # by level
+        paths = self._paths(snap, options, holds)
+        # The floor of each pair: D_safe, or, where even both braking cannot keep it (the pair is
+        # already too close for its speed), what braking keeps; nothing may do worse than that.
+        level = np.zeros(n, dtype=int)
+        first = [self._check(p, level, None) for p in paths]
+        if not any(r[0] for r in first):  # the proposal passes as it is (the usual case)
+            return self._decision(proposal, level, first, True)
+        braking = np.full(n, BRAKE)
+        floors = [self._check(p, braking, None)[4] for p in paths]
+        for _ in range(2 * n + 1):
+            bad = set().union(*(self._check(p, level, f)[0] for p, f in zip(paths, floors)))
+            if not bad:
+                break
+            for i, j in sorted(bad):
+                later, other = (i, j) if rank[i] > rank[j] else (j, i)
+                if level[later] < BRAKE:
+                    level[later] += 1
+                elif level[other] < BRAKE:
+                    level[other] += 1
+        sent = options[level, np.arange(n)]
+        return self._decision(sent, level, [self._check(p, level, None) for p in paths], False)
+
+    def _decision(self, sent: np.ndarray, level: np.ndarray, result: list, proposed_ok: bool) -> GateDecision:
+        least = min(r[1] for r in result)
+        pair = min(result, key=lambda r: r[1])[2]
+        clearance = min(r[3] for r in result)
+        ok = not any(r[0] for r in result)
+        return GateDecision(sent, ok, least, pair, level, self.d_safe, proposed_ok, clearance)
+
+    def _paths(self, snap: FleetSnapshot, options: np.ndarray, holds: tuple[float, ...]) -> list["_Paths"]:
+        """Predicted paths and uncertainties of every vehicle under every option ``(L, N, 3)``,
+        one :class:`_Paths` per hold (one prediction for them all)."""
+        L, n = options.shape[:2]
+        H = len(holds)
+        rep = lambda a: np.tile(np.asarray(a, dtype=float), (H * L, 1))  # noqa: E731
+        acc = None if snap.accelerations is None else rep(snap.accelerations)
+        cmd = rep(snap.commands)
+        targets = np.tile(options.reshape(L * n, 3), (H, 1))
+        hold = np.repeat(np.asarray(holds, dtype=float), L * n)
+        pred = self.response.predict(rep(snap.positions), rep(snap.velocities), acc,
+                                     [(self.delay, cmd), (hold, targets)])
+        X = pred.positions.reshape(-1, H, L, n, 3)
+        v0 = rep(snap.velocities)
+        change = np.stack([np.abs(targets - v0), np.abs(cmd - v0), np.abs(targets), np.abs(v0)])
+        dxy = np.sqrt(change[..., 0] ** 2 + change[..., 1] ** 2).max(axis=0)
+        dz = change[..., 2].max(axis=0)
+        ages = np.zeros(n) if snap.fix_ages is None else np.nan_to_num(np.asarray(snap.fix_ages, float), posinf=1e3)
+        ages = np.tile(np.clip(ages, 0.0, None), H * L)
+        r = self.response
+        r_xy = (TRACKING_FLOOR + TRACKING_XY * dxy + r.accel_xy * ages ** 2).reshape(H, L, n)
+        r_z = (TRACKING_FLOOR + TRACKING_Z * dz + r.accel_z * ages ** 2).reshape(H, L, n)
+        return [_Paths(X[:, h], r_xy[h], r_z[h], pred.step) for h in range(H)]
+
+    def _check(self, paths: "_Paths", level: np.ndarray, floors: dict | None) -> tuple:
+        """(failing pairs, worst-case least distance, its pair, obstacle clearance, per-pair least)
+        for ``level``; a pair fails under ``min(d_safe, floors[pair])`` (``floors`` None: d_safe),
+        a vehicle ``(v, v)`` inside a keep-out by more than braking leaves it."""
+        n = level.shape[0]
+        idx = np.arange(n)
+        X = paths.X[:, level, idx]                                    # (S, N, 3)
+        rxy, rz = paths.r_xy[level, idx], paths.r_z[level, idx]
+        X = _subsample(X, SUBSAMPLES)
+        half_gap = 0.5 * np.linalg.norm(np.diff(X, axis=0), axis=2).max(axis=0) if X.shape[0] > 1 else np.zeros(n)
+        rxy = rxy + half_gap
+        reach = np.linalg.norm(X - X[:1], axis=2).max(axis=0) + np.hypot(rxy, rz)
+        bad: set = set()
+        least, pair = math.inf, None
+        per_pair: dict = {}
+        if n > 1 and self.d_safe > 0:
+            I, J = _candidate_pairs(X[0], reach, self.d_safe)
+            if I.size:
+                rel = X[:, I] - X[:, J]
+                gxy = np.maximum(np.hypot(rel[..., 0], rel[..., 1]) - rxy[I] - rxy[J], 0.0)
+                gz = np.maximum(np.abs(rel[..., 2]) - rz[I] - rz[J], 0.0)
+                worst = np.sqrt(gxy ** 2 + gz ** 2).min(axis=0)       # (P,)
+                k = int(np.argmin(worst))
+                least, pair = float(worst[k]), (int(I[k]), int(J[k]))
+                keys = list(zip(I.tolist(), J.tolist()))
+                per_pair = dict(zip(keys, worst.tolist()))
+                for key, w in per_pair.items():
+                    floor = self.d_safe if floors is None else min(self.d_safe, floors.get(key, self.d_safe))
+                    if w < floor - 1e-9:
+                        bad.add(key)
+        clearance = math.inf
+        if self.obstacles:
+            centres = np.array([o.center for o in self.obstacles], dtype=float)
+            limits = np.array([o.radius for o in self.obstacles], dtype=float) + 0.5 * self.d_safe
+            d = np.linalg.norm(X[:, :, None, :] - centres, axis=3).min(axis=0) - np.hypot(rxy, rz)[:, None]
+            gap = (d - limits).min(axis=1)                            # (N,)
+            clearance = float(gap.min())
+            for v in np.flatnonzero(gap < 0):
+                floor = 0.0 if floors is None else min(0.0, floors.get((int(v), int(v)), 0.0))
+                if gap[v] < floor - 1e-9:
+                    bad.add((int(v), int(v)))
+                per_pair[(int(v), int(v))] = float(gap[v])
+            if floors is None:
+                per_pair.update({(int(v), int(v)): float(gap[v]) for v in range(n)})
+        return bad, least, pair, clearance, per_pair
+
+
+@dataclass(frozen=True)
+class _Paths:
+    X: np.ndarray
+    """(S, L, N, 3) predicted positions per option level."""
+    r_xy: np.ndarray
+    """(L, N) horizontal uncertainty."""
+    r_z: np.ndarray
+    step: float
+
+
+def _subsample(X: np.ndarray, k: int) -> np.ndarray:
+    """``k`` points per interval of the samples ``(S, N, 3)``, linear in between (and the last)."""
+    if X.shape[0] < 2 or k <= 1:
+        return X
+    f = (np.arange(k) / k)[None, :, None, None]
+    inner = X[:-1, None] + f * (X[1:, None] - X[:-1, None])
+    return np.concatenate([inner.reshape(-1, *X.shape[1:]), X[-1:]])
+
+
+def _candidate_pairs(x: np.ndarray, reach: np.ndarray, d_safe: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``I < J`` whose paths can come within ``d_safe``: start distance at most both reaches plus it."""
+    n = x.shape[0]
+    if n <= 64:
+        I, J = np.triu_indices(n, 1)
+    else:
+        pairs = cKDTree(x).query_pairs(2.0 * float(reach.max()) + d_safe, output_type="ndarray")
+        if not len(pairs):
+            return np.zeros(0, int), np.zeros(0, int)
+        I, J = pairs[:, 0], pairs[:, 1]
+    near = np.linalg.norm(x[I] - x[J], axis=1) <= reach[I] + reach[J] + d_safe
+    return I[near], J[near]
+
+
+def prediction_of(snapshot: FleetSnapshot, response: CopterResponse, velocities: np.ndarray, hold: float,
+                  delay: float = 0.05) -> Prediction:
+    """The gate's predicted paths for ``velocities`` held ``hold`` s then braked (for figures and tests)."""
+    return response.predict(snapshot.positions, snapshot.velocities, snapshot.accelerations,
+                            [(delay, snapshot.commands), (hold, velocities)])
