@@ -14,9 +14,8 @@ import math
 import numpy as np
 import pytest
 
-import gcs.rhc.controller as controller_module
 from gcs.rhc import Obstacle, RHCConfig, RecedingHorizonController, plan_horizon, run_rhc
-from gcs.safety import ACCEPT_MARGIN, check_plan, check_trajectory, find_breaches, yield_scales
+from gcs.safety import ACCEPT_MARGIN, SafetyGate, check_plan, check_trajectory, find_breaches, yield_scales
 
 T = 1.0
 
@@ -62,13 +61,13 @@ def crossing_config(**changes) -> RHCConfig:
 
 
 def disable_check(monkeypatch) -> None:
-    """Make the controller's check pass everything (what the code did before it existed)."""
-    real = controller_module.check_plan
+    """Make the safety gate pass everything on the paper's model (what the code did before it existed)."""
+    real = SafetyGate.check
 
-    def always_ok(*args, **kwargs):
-        return dataclasses.replace(real(*args, **kwargs), ok=True, no_worse=True)
+    def always_ok(self, *args, **kwargs):
+        return dataclasses.replace(real(self, *args, **kwargs), ok=True, no_worse=True)
 
-    monkeypatch.setattr(controller_module, "check_plan", always_ok)
+    monkeypatch.setattr(SafetyGate, "check", always_ok)
 
 
 # ----------------------------------------------------------------------------- the check

@@ -357,11 +357,11 @@ def crossing_file(tmp_path: Path) -> Path:
 def test_a_breach_fails_the_run_even_when_the_formation_is_reached(monkeypatch, capsys, tmp_path):
     import dataclasses
 
-    import gcs.rhc.controller as controller_module
+    from gcs.safety import SafetyGate
 
-    real = controller_module.check_plan
-    monkeypatch.setattr(controller_module, "check_plan",  # the controller's check disabled
-                        lambda *a, **k: dataclasses.replace(real(*a, **k), ok=True, no_worse=True))
+    real = SafetyGate.check
+    monkeypatch.setattr(SafetyGate, "check",  # the safety gate disabled
+                        lambda self, *a, **k: dataclasses.replace(real(self, *a, **k), ok=True, no_worse=True))
     out = tmp_path / "out"
     code, stdout, err = run_formation(monkeypatch, capsys, "simulate", str(crossing_file(tmp_path)), "--out", str(out))
     summary = json.loads((out / "summary.json").read_text())

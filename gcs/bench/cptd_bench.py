@@ -154,7 +154,7 @@ def fly_rhc(
     """:func:`gcs.rhc.run_rhc`'s loop (the same controller, seed and stopping rule; at most
     ``steps`` applied steps), keeping each horizon's convergence curve."""
     ctl = RecedingHorizonController(targets, leader, config, seed=seed, obstacles=obstacles)
-    model, T, m = ctl.model, float(config.horizon), int(config.m)
+    model, T = ctl.model, float(config.horizon)
     x = np.asarray(starts, dtype=float).copy()
     traj, applied, histories, costs = [x.copy()], [], [], []
     least, greatest, refused = math.inf, 0.0, 0
@@ -167,8 +167,7 @@ def fly_rhc(
         histories.append(np.asarray(plan.result.history, dtype=float))
         costs.append(plan.cost)
         refused += bool(plan.refused)
-        for u in plan.inputs[:m]:
-            v = model.velocity(u)
+        for u, v, _ in ctl.applied(x, plan):  # through the safety gate, as run_rhc
             lo, hi = pairwise_extremes(x, v, T)
             least, greatest = min(least, lo), max(greatest, hi)
             x = x + T * v

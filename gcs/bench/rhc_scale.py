@@ -149,7 +149,7 @@ def _child_main() -> None:
             walls.append(wall)
             cpus.append(cpu)
             refused += plan.refused
-        v = ctl.model.velocity(plan.inputs[0])
+        _, v, _ = ctl.applied(x, plan)[0]  # through the safety gate, as run_rhc
         least = min(least, pairwise_extremes(x, v, T, search)[0])
         x = x + T * v
         print("step", json.dumps({"k": k, "wall": wall}), flush=True)

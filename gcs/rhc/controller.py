@@ -15,18 +15,22 @@ its own target, stopping on it, as far as the bounds allow; for ``p > 1`` from e
 state), both clipped into the box. The optimizer keeps its best member, so a horizon's
 solution is never worse than its warm start.
 
-Safety (hard, :mod:`gcs.safety`): the optimizer's best plan is used only if its applied
-segments keep every pair at least ``d_safe`` apart and every vehicle out of every obstacle's
-keep-out (exactly, :func:`gcs.safety.check_plan`; ``d_safe`` is the config's, whether the
-``collisions`` penalties are on or not; 0 switches the pair check off). Otherwise it is
-refused and replaced by the cheapest (eq. (20)) candidate that passes: the plan with the
-vehicles involved slowed down or stopped one at a time, the leader keeping the right of way
-(:func:`gcs.safety.yield_scales`), the whole plan scaled down (to 0: holding still, which keeps
-the current distances, so a safe candidate always exists), the warm-start rows as they are and
-with the vehicles involved slowed, the best members of the optimizer's last generation. Only
-the ``m`` applied steps are checked (the rest is re-planned). :attr:`HorizonPlan.safety` says which
+Safety (hard, :mod:`gcs.safety`): the controller proposes, the one safety gate
+(:class:`gcs.safety.SafetyGate`, here on the paper's model: straight segments) decides. The
+optimizer's best plan is proposed only if the gate passes its applied segments (every pair at
+least ``d_safe`` apart and every vehicle out of every obstacle's keep-out, exactly; ``d_safe`` is
+the config's, whether the ``collisions`` penalties are on or not; 0 switches the pair check off).
+Otherwise it is refused and replaced by the cheapest (eq. (20)) candidate the gate passes: the
+plan with the vehicles involved slowed down or stopped one at a time by the gate, the leader
+keeping the right of way, the whole plan scaled down (to 0: holding still, which keeps the
+current distances, so a safe candidate always exists), the warm-start rows as they are and with
+the vehicles involved slowed, the best members of the optimizer's last generation. Only the
+``m`` applied steps are checked (the rest is re-planned). :attr:`HorizonPlan.safety` says which
 happened; when the vehicles already start closer than ``d_safe`` no plan can be safe: the
 returned one brings no pair closer, and ``HorizonPlan.safe`` is False (the caller must check).
+:meth:`RecedingHorizonController.applied` passes the applied steps through the gate once more
+(``run_rhc`` and the benchmarks fly what it returns, and record its verdict); a ground station
+gates them again on the copters' dynamics.
 
 Threads: BLAS (the optimizer's matrix products) is limited to ``blas_threads`` threads while
 planning (threadpoolctl): a multi-threaded BLAS on a shared CPU loses time to the threads'
@@ -53,11 +57,10 @@ from gcs.errors import UserError
 from gcs.optim import get_optimizer
 from gcs.optim.base import OptimizeResult
 
-from gcs.safety import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
+from gcs.safety import FleetSnapshot, GateDecision, IdealResponse, SafetyGate, SafetyVerdict
 
 from .cost import PAIR_SEARCHES, HorizonCost, Obstacle, pairwise_extremes
 from .model import AttitudeModel, InputBounds, Interval, VehicleModel, VelocityModel, make_model
-from .pairs import CheckPairs
 
 Seed = int | np.random.Generator | None
 
@@ -335,31 +338,25 @@ def _safe_plan(
     cost: HorizonCost,
     model: VehicleModel,
     config: RHCConfig,
-    obstacles: Sequence[Obstacle],
+    gate: SafetyGate,
     extra: Sequence[tuple[str, np.ndarray]],
 ) -> tuple[np.ndarray, SafetyVerdict, SafetyVerdict, str, float]:
-    """The plan to fly: ``best`` if it passes the check, else the cheapest candidate that does
-    (module docstring); returns ``(inputs, verdict, best's verdict, fallback name, its cost)``."""
+    """The plan to propose: ``best`` if the gate passes it, else the cheapest candidate the gate
+    passes (module docstring); returns ``(inputs, verdict, best's verdict, fallback name, its cost)``."""
     T, m, d_safe = float(config.horizon), int(config.m), float(config.d_safe)
-    index = CheckPairs(x0) if config.pair_search == "tree" else None
-
-    def pairs(velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """The pairs that decide the verdict on ``velocities`` (None: every pair)."""
-        return None if index is None else index(velocities, T, d_safe, ACCEPT_MARGIN)
+    n = x0.shape[0]
+    gate.priority = [leader] + [i for i in range(n) if i != leader]  # the leader has the right of way
+    index = gate.pair_index(x0)
 
     def verdict(U: np.ndarray) -> SafetyVerdict:
-        v = model.velocity(U[:m])
-        return check_plan(x0, v, T, d_safe, obstacles, margin=ACCEPT_MARGIN, pairs=pairs(v))
+        return gate.check(x0, model.velocity(U[:m]), T, pairs=index)
 
     proposed = verdict(best)
     if proposed.no_worse:
         return best, proposed, proposed, "", math.nan
-    n = x0.shape[0]
-    priority = [leader] + [i for i in range(n) if i != leader]  # the leader has the right of way
 
     def yielded(U: np.ndarray) -> np.ndarray:
-        v = model.velocity(U[:m])
-        factors = yield_scales(x0, v, T, d_safe, obstacles, priority=priority, pairs=pairs(v))
+        factors = gate.yield_factors(x0, model.velocity(U[:m]), T, pairs=index)
         return scale_inputs(model, U, factors[None, :], T)
 
     candidates: list[tuple[str, np.ndarray]] = [("yield", yielded(best))]
@@ -379,6 +376,11 @@ def _safe_plan(
     return candidates[i][1], verdicts[i], proposed, candidates[i][0], float(costs[i])
 
 
+def ideal_gate(config: RHCConfig, obstacles: Sequence[Obstacle] = ()) -> SafetyGate:
+    """The safety gate on the paper's model (eq. (28): straight segments) for ``config``."""
+    return SafetyGate(float(config.d_safe), IdealResponse(), tuple(obstacles), pair_search=config.pair_search)
+
+
 FALLBACK_SCALES = (0.75, 0.5, 0.25, 0.1)
 """Factors by which a refused plan is scaled down whole (besides 0: holding still)."""
 
@@ -396,6 +398,7 @@ def plan_horizon(
     previous: np.ndarray | None = None,
     obstacles: Sequence[Obstacle] = (),
     model: VehicleModel | None = None,
+    gate: SafetyGate | None = None,
 ) -> HorizonPlan:
     """One RHC step (Fig. 9): optimise the ``p`` next inputs of every vehicle from ``positions``.
 
@@ -439,8 +442,10 @@ def plan_horizon(
         extra = [("straight" if k == len(rows) - 1 else "previous", r.reshape(p, n, d)) for k, r in enumerate(clipped)]
         extra += [(f"population {k + 1}", x.reshape(p, n, d))
                   for k, x in enumerate(_best_of_generation(last, POPULATION_CANDIDATES))]
+        if gate is None:
+            gate = ideal_gate(config, obstacles)
         inputs, verdict, proposed, fallback, chosen_cost = _safe_plan(best, x0, int(leader), cost, model, config,
-                                                                      obstacles, extra)
+                                                                      gate, extra)
         refused = inputs is not best
         t2 = time.perf_counter()
         flat = inputs.reshape(1, -1)
@@ -484,15 +489,36 @@ class RecedingHorizonController:
         self.model = model or self.config.make_model()
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.previous: np.ndarray | None = None
+        self.gate = ideal_gate(self.config, self.obstacles)
+        """The one safety gate, on the paper's model (a ground station gates again on the copters')."""
 
     def plan(self, positions: np.ndarray) -> HorizonPlan:
         """Plan the horizon from the measured ``positions`` (N, 3), warm-started by the last plan."""
+        self.gate.obstacles = self.obstacles
         plan = plan_horizon(
             positions, self.targets, self.leader, self.config, self.rng,
-            previous=self.previous, obstacles=self.obstacles, model=self.model,
+            previous=self.previous, obstacles=self.obstacles, model=self.model, gate=self.gate,
         )
         self.previous = plan.inputs
         return plan
+
+    def applied(self, positions: np.ndarray, plan: HorizonPlan) -> list[tuple[np.ndarray, np.ndarray, GateDecision]]:
+        """The plan's ``m`` applied steps from ``positions`` as the safety gate lets them through
+        (the paper's model: straight segments): ``(input, world velocity, decision)`` per step,
+        each step from where the previous one ends."""
+        x = np.asarray(positions, dtype=float)
+        T, out = float(self.config.horizon), []
+        for u in plan.inputs[: int(self.config.m)]:
+            v = self.model.velocity(u)
+            decision = self.gate.filter(FleetSnapshot.still(x), v, T)
+            if decision.intervened:  # the gate only slows: the same slowing of the input
+                speed = np.linalg.norm(v, axis=1)
+                factors = np.where(speed > 0, np.linalg.norm(decision.velocities, axis=1) / np.maximum(speed, 1e-300), 0.0)
+                u = scale_inputs(self.model, u[None], factors[None], T)[0]
+                v = decision.velocities
+            out.append((u, v, decision))
+            x = x + T * v
+        return out
 
     def errors(self, positions: np.ndarray) -> tuple[float, float, float]:
         """:func:`formation_errors` of ``positions`` against this controller's targets."""
@@ -518,7 +544,7 @@ def run_rhc(
     x = _check_positions("starts", starts)
     ctl = RecedingHorizonController(_check_positions("targets", targets, x.shape[0]), leader, config,
                                     seed=seed, obstacles=obstacles, model=model)
-    T, m = float(config.horizon), int(config.m)
+    T = float(config.horizon)
     traj, applied, records = [x.copy()], [], []
     least, greatest = math.inf, 0.0
     converged = ctl.errors(x)[1] < config.error_tolerance
@@ -526,9 +552,9 @@ def run_rhc(
         if converged:
             break
         plan = ctl.plan(x)
-        seg_min, seg_max, used = math.inf, 0.0, []
-        for u in plan.inputs[:m]:
-            v = ctl.model.velocity(u)
+        seg_min, seg_max, used, gated = math.inf, 0.0, [], math.inf
+        for u, v, decision in ctl.applied(x, plan):
+            gated = min(gated, decision.least_distance)
             dmin, dmax = pairwise_extremes(x, v, T, config.pair_search)
             seg_min, seg_max = min(seg_min, dmin), max(seg_max, dmax)
             x = x + T * v
@@ -545,7 +571,7 @@ def run_rhc(
             error_max=emax, error_rms=erms, relative_error_rms=erel,
             min_distance=seg_min, max_distance=seg_max, compute_time=plan.compute_time,
             inputs=np.stack(used), positions=x.copy(), safety=plan.safety, refused=plan.refused,
-            planned_min_distance=plan.verdict.least_distance, proposed_min_distance=plan.proposed.least_distance,
+            planned_min_distance=gated, proposed_min_distance=plan.proposed.least_distance,
         ))
     trajectory = np.stack(traj)
     d = ctl.model.input_dim

@@ -53,7 +53,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .copter import CopterResponse, IdealResponse, Prediction
-from .segments import ACCEPT_MARGIN, check_plan, yield_scales
+from .segments import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
 
 __all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z"]
 
@@ -146,6 +146,9 @@ class SafetyGate:
     """Seconds a setpoint takes to reach a vehicle (the uplink), measured or assumed."""
     priority: Sequence[int] | None = None
     """Vehicle indices, right of way first (default 0, 1, ...): who keeps going when two conflict."""
+    pair_search: str = "all"
+    """The paper's model only: ``tree`` checks the pairs a kd-tree finds within reach
+    (:class:`gcs.rhc.pairs.CheckPairs`, the same verdict as every pair), ``all`` every pair."""
 
     def filter(self, snapshot: FleetSnapshot, proposal: np.ndarray, holds: float | Sequence[float]) -> GateDecision:
         """What may be sent of ``proposal`` (N, 3) from ``snapshot``, each set checked held for
@@ -157,17 +160,46 @@ class SafetyGate:
         return self._filter_copter(snapshot, proposal, holds)
 
     # ------------------------------------------------------------------ the paper's model
+    def check(self, positions: np.ndarray, velocities: np.ndarray, T: float, *, pairs=None) -> SafetyVerdict:
+        """The paper's model: the verdict on flying ``velocities`` ``(m, N, 3)`` (or ``(N, 3)``),
+        each step held ``T``, from ``positions`` (exact over the straight segments; accepted when
+        ``no_worse`` with :data:`~gcs.safety.segments.ACCEPT_MARGIN`). ``pairs``: a
+        :class:`~gcs.rhc.pairs.CheckPairs` of ``positions`` to reuse (else one is made if
+        ``pair_search`` is ``tree``)."""
+        return check_plan(positions, velocities, T, self.d_safe, self.obstacles, margin=ACCEPT_MARGIN,
+                          pairs=self._pairs(positions, velocities, T, pairs))
+
+    def yield_factors(self, positions: np.ndarray, velocities: np.ndarray, T: float, *, pairs=None) -> np.ndarray:
+        """The paper's model: per-vehicle speed factors that make ``velocities`` pass, slowing (at
+        worst stopping) the vehicles involved, later in :attr:`priority` first."""
+        return yield_scales(positions, velocities, T, self.d_safe, self.obstacles, priority=self.priority,
+                            pairs=self._pairs(positions, velocities, T, pairs))
+
+    def pair_index(self, positions: np.ndarray):
+        """The paper's model: a :class:`~gcs.rhc.pairs.CheckPairs` of ``positions`` when
+        ``pair_search`` is ``tree`` (None: every pair), to reuse over several checks from there."""
+        if self.pair_search != "tree":
+            return None
+        from gcs.rhc.pairs import CheckPairs  # (gcs.rhc imports this package)
+
+        return CheckPairs(positions)
+
+    def _pairs(self, positions: np.ndarray, velocities: np.ndarray, T: float, index=None):
+        index = self.pair_index(positions) if index is None else index
+        return None if index is None else index(velocities, T, self.d_safe, ACCEPT_MARGIN)
+
     def _filter_ideal(self, snap: FleetSnapshot, proposal: np.ndarray, T: float) -> GateDecision:
         x0 = snap.positions
-        verdict = check_plan(x0, proposal, T, self.d_safe, self.obstacles, margin=ACCEPT_MARGIN)
+        index = self.pair_index(x0)
+        verdict = self.check(x0, proposal, T, pairs=index)
         levels = np.zeros(x0.shape[0], dtype=int)
         sent, proposed_ok = proposal, verdict.no_worse
         if not verdict.no_worse:
-            scales = yield_scales(x0, proposal, T, self.d_safe, self.obstacles, priority=self.priority)
+            scales = self.yield_factors(x0, proposal, T, pairs=index)
             sent = proposal * scales[:, None]
             levels[scales < 1.0] = SLOW
             levels[scales == 0.0] = BRAKE
-            verdict = check_plan(x0, sent, T, self.d_safe, self.obstacles, margin=ACCEPT_MARGIN)
+            verdict = self.check(x0, sent, T, pairs=index)
         return GateDecision(sent, bool(verdict.no_worse), verdict.least_distance, verdict.pair, levels,
                             self.d_safe, proposed_ok, verdict.obstacle_clearance)
 
