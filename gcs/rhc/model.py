@@ -211,7 +211,7 @@ class AttitudeModel(VehicleModel):
             if best is None:
                 best, best_err = U, err
             else:
-                better = err < best_err
+                better = err < best_err - 1e-9 * (1.0 + best_err)  # a tie (to rounding) keeps the climb
                 best = np.where(better[..., None], U, best)
                 best_err = np.minimum(err, best_err)
         if best is None:  # speed range excludes every nonzero speed of either sign
