@@ -101,7 +101,8 @@ class GateDecision:
     ok: bool
     """The predicted paths of what is sent keep every limit."""
     least_distance: float
-    """Worst-case predicted least separation of what is sent (m; uncertainties taken off)."""
+    """Worst-case predicted least separation of what is sent (m; uncertainties taken off;
+    negative: the uncertainties overlap by that much)."""
     pair: tuple[int, int] | None
     levels: np.ndarray
     """(N,) per vehicle: 0 as proposed, 1 slowed, 2 braked (see ``LEVEL_NAMES``)."""
@@ -109,6 +110,8 @@ class GateDecision:
     proposed_ok: bool
     """The proposal itself passed."""
     obstacle_clearance: float = math.inf
+    cause: tuple[int, int] | None = None
+    """The pair (or ``(v, v)``: a vehicle and a keep-out) that made the gate change the proposal."""
 
     @property
     def changed(self) -> np.ndarray:
@@ -127,6 +130,9 @@ class GateDecision:
             if who:
                 parts.append(f"{LEVEL_NAMES[level]} {', '.join(who)}")
         what = "; ".join(parts) if parts else "passed as proposed"
+        if self.cause is not None:
+            i, j = self.cause
+            what += (f" for vehicles {label(i)} and {label(j)}" if i != j else f" for vehicle {label(i)} near a keep-out")
         if self.pair is None:
             return f"{what} (no pair within reach)"
         i, j = self.pair
@@ -216,6 +222,7 @@ class SafetyGate:
         first = [self._check(p, level, None) for p in paths]
         if not any(r[0] for r in first):  # the proposal passes as it is (the usual case)
             return self._decision(proposal, level, first, True)
+        cause = min(set().union(*(r[0] for r in first)))
         braking = np.full(n, BRAKE)
         floors = [self._check(p, braking, None)[4] for p in paths]
         for _ in range(2 * n + 1):
@@ -229,14 +236,15 @@ class SafetyGate:
                 elif level[other] < BRAKE:
                     level[other] += 1
         sent = options[level, np.arange(n)]
-        return self._decision(sent, level, [self._check(p, level, None) for p in paths], False)
+        return self._decision(sent, level, [self._check(p, level, None) for p in paths], False, cause)
 
-    def _decision(self, sent: np.ndarray, level: np.ndarray, result: list, proposed_ok: bool) -> GateDecision:
+    def _decision(self, sent: np.ndarray, level: np.ndarray, result: list, proposed_ok: bool,
+                  cause: tuple[int, int] | None = None) -> GateDecision:
         least = min(r[1] for r in result)
         pair = min(result, key=lambda r: r[1])[2]
         clearance = min(r[3] for r in result)
         ok = not any(r[0] for r in result)
-        return GateDecision(sent, ok, least, pair, level, self.d_safe, proposed_ok, clearance)
+        return GateDecision(sent, ok, least, pair, level, self.d_safe, proposed_ok, clearance, cause)
 
     def _paths(self, snap: FleetSnapshot, options: np.ndarray, holds: tuple[float, ...]) -> list["_Paths"]:
         """Predicted paths and uncertainties of every vehicle under every option ``(L, N, 3)``,
@@ -281,9 +289,9 @@ class SafetyGate:
             I, J = _candidate_pairs(X[0], reach, self.d_safe)
             if I.size:
                 rel = X[:, I] - X[:, J]
-                gxy = np.maximum(np.hypot(rel[..., 0], rel[..., 1]) - rxy[I] - rxy[J], 0.0)
-                gz = np.maximum(np.abs(rel[..., 2]) - rz[I] - rz[J], 0.0)
-                worst = np.sqrt(gxy ** 2 + gz ** 2).min(axis=0)       # (P,)
+                gxy = np.hypot(rel[..., 0], rel[..., 1]) - rxy[I] - rxy[J]
+                gz = np.abs(rel[..., 2]) - rz[I] - rz[J]
+                worst = _signed_gap(gxy, gz).min(axis=0)             # (P,)
                 k = int(np.argmin(worst))
                 least, pair = float(worst[k]), (int(I[k]), int(J[k]))
                 keys = list(zip(I.tolist(), J.tolist()))
@@ -317,6 +325,14 @@ class _Paths:
     """(L, N) horizontal uncertainty."""
     r_z: np.ndarray
     step: float
+
+
+def _signed_gap(gxy: np.ndarray, gz: np.ndarray) -> np.ndarray:
+    """The least distance two uncertainty cylinders leave (``hypot`` of the positive gaps), or,
+    when they overlap on both axes, the sum of both (negative) gaps: signed, so that among pairs
+    already too close, deeper ranks lower (what "no worse than braking" compares)."""
+    both = (gxy < 0.0) & (gz < 0.0)
+    return np.where(both, gxy + gz, np.hypot(np.maximum(gxy, 0.0), np.maximum(gz, 0.0)))
 
 
 def _subsample(X: np.ndarray, k: int) -> np.ndarray:
