@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Optional
 
@@ -578,6 +579,35 @@ def faults_command(
     results = run_faults_benchmark(chosen, out=out, speedup=speedup, seed=seed, console=stdout_console())
     if any(c.failure for c in results):
         raise typer.Exit(1)
+
+@bench_app.command("safety")
+def safety_command(
+    cases: str = typer.Option("all", help="Comma-separated cases, or all: grid-to-line-16, grid-to-v-16, table10-line-to-circle-9."),
+    out: Path = typer.Option(Path("results/bench-safety"), help="Output folder (summary.md, summary.json, one folder per flight)."),
+    speedup: float = typer.Option(2.0, help="Simulated seconds per wall second (16 vehicles: faster starves the station)."),
+) -> None:
+    """Each dense case flown over MAVLink with the safety gate and without it: least separation,
+    time to formation and distance flown from the .tlog, as ratios; how often the gate intervened."""
+    from gcs.bench.safety_bench import parse_cases, run_safety_benchmark
+
+    chosen = parse_cases(cases)
+    if not speedup > 0:
+        from gcs.errors import UserError
+
+        raise UserError(f"--speedup must be positive, got {speedup}")
+    make_output_folder(out)
+    console = stdout_console()
+
+    def said(r) -> None:
+        print(f"{r.case} gate {'on ' if r.gate else 'off'}: least {r.least_separation:.3f} m (D_safe {r.d_safe:g}), "
+              f"breaches {r.breaches}, reached {r.reached}, changed {r.gate_interventions} sets, {r.wall:.0f} s",
+              file=sys.stderr, flush=True)
+
+    runs = run_safety_benchmark(chosen, out, speedup, on_run=said)
+    console.print((out / "summary.md").read_text(), markup=False, highlight=False)
+    if any(r.gate and (r.breaches or not r.reached) for r in runs):
+        raise typer.Exit(1)
+
 
 @bench_app.command("cptd")
 def cptd_command(

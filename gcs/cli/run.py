@@ -47,6 +47,9 @@ from gcs.errors import UserError
 from .common import make_output_folder, new_results_folder, remove_if_empty, stdout_console
 
 DEFAULT_SCENARIO = "table10-line-to-circle-9"
+NO_GATE_VARIABLE = "FORMATION_TEST_NO_SAFETY_GATE"
+"""Set to 1 (tests only) to send the planner's setpoints without the safety gate, so that a test
+can show the live breach watch, the report's verdict and exit 1 on a real breach."""
 ON_INTERRUPT = ("hold", "land")
 LAND_TIMEOUT = 120.0
 """Seconds (of the run's clock) an interrupted run waits for its vehicles to land and disarm."""
@@ -139,9 +142,13 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
         raise UserError(f"--max-horizons must be at least 1, got {max_horizons}")
     if not ready_timeout >= 0:
         raise UserError(f"--ready-timeout must be a non-negative number of seconds, got {ready_timeout:g}")
+    gate = os.environ.get(NO_GATE_VARIABLE) != "1"
+    if not gate:
+        print(f"WARNING: {NO_GATE_VARIABLE}=1: the safety gate is OFF (for tests that must see a breach; "
+              "never fly real vehicles like this)", file=sys.stderr)
     return StationOptions(encoder=encoder, land=land, tolerance=tolerance, max_horizons=max_horizons,
                           ready_timeout=ready_timeout, stage=not no_stage, lost_after=lost_after,
-                          min_vehicles=min_vehicles, discover_timeout=discover_timeout)
+                          min_vehicles=min_vehicles, discover_timeout=discover_timeout, gate=gate)
 
 
 def _check_arm_delay(arm_delay: Optional[float]) -> None:
