@@ -1,5 +1,6 @@
 """The ground station's picture of the fleet when telemetry comes late, twice or out of order:
-records fed by hand (exact), then a real vehicle behind the lossy relay on loopback UDP."""
+records fed by hand on an injected clock (exact, whatever the machine is doing), then a real
+vehicle behind the lossy relay on loopback UDP (judged on what does not depend on timing)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import numpy as np
 import pytest
 
 from gcs.station.clock import Clock
-from gcs.station.fleet_state import OFFSET_WINDOW, REBOOT_GAP, TEXT_REPEAT, FleetState
+from gcs.station.fleet_state import (
+    OFFSET_WINDOW, RATE_BAND, RATE_MIN_SECONDS, REBOOT_GAP, TEXT_REPEAT, ClockRate, FleetState, RateEstimate,
+)
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import MAV
 from mavlink_bridge.frames import SITL_HOME, Site
@@ -113,6 +116,43 @@ def test_no_position_yet_is_not_a_position() -> None:
     assert not fleet.have_positions()
 
 
+def jittery_link(measured: np.ndarray, seed: int, *, jitter: float = 0.4, delay: float = 0.0, loss: float = 0.0,
+                 duplicate: float = 0.2, reorder: float = 0.2) -> list[tuple[int, float]]:
+    """What a link like :class:`mavlink_bridge.relay.Relay` (same impairments, seeded) delivers
+    of fixes measured at station times ``measured``: ``(index, arrival time)`` in arrival order.
+    The station's clock is injected: exact, whatever the machine is doing."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, m in enumerate(measured):
+        if rng.random() < loss:
+            continue
+        due = m + delay + rng.uniform(0.0, jitter)
+        if rng.random() < reorder:  # held back until the next one has left
+            due += 1.0 / 10.0 + rng.uniform(0.0, jitter)
+        out.append((k, due))
+        if rng.random() < duplicate:
+            out.append((k, m + delay + rng.uniform(0.0, jitter)))
+    return sorted(out, key=lambda kd: kd[1])
+
+
+def test_over_a_jittery_link_fixes_are_dated_by_the_vehicle_not_by_their_arrival() -> None:
+    """Fixes at 10 Hz delayed by U(0, 0.4 s), 20 % reordered, 20 % twice, on an injected clock."""
+    state = FleetState([1], SITE)
+    measured = T0 + 0.1 * np.arange(150)  # station time each fix was measured
+    boots = 50.0 + 0.1 * np.arange(150)  # the vehicle's clock, at the station's rate
+    errors, true_ages = [], []
+    for k, now in jittery_link(measured, seed=5):
+        if state.update(fix(boots[k]), now) is not None:
+            errors.append(state.fix_ages(now)[0] - (now - measured[k]))
+            true_ages.append(now - measured[k])
+    # Dated on arrival, a fix would look fresh (age 0) however long it travelled; dated by its
+    # time_boot through the least delay of the last second, its age is short only by that least delay.
+    assert np.mean(true_ages) > 0.08
+    assert abs(float(np.mean(errors))) < 0.4 * float(np.mean(true_ages))
+    # Once the offset has a second of fixes behind it (the first ones know only their own delay):
+    assert float(np.max(np.abs(errors[10:]))) < 0.2  # half the jitter
+
+
 @pytest.fixture
 def vehicle_behind_a_jittery_link():
     """One simulated copter at speed-up 4 sending through a relay that jitters its telemetry by
@@ -132,39 +172,135 @@ def vehicle_behind_a_jittery_link():
         link.close()
 
 
-def test_over_a_jittery_link_fixes_are_kept_in_measurement_order_and_dated_by_the_vehicle(vehicle_behind_a_jittery_link) -> None:
-    fleet, relay, link, clock = vehicle_behind_a_jittery_link
+def test_over_a_jittery_link_fixes_are_kept_in_measurement_order(vehicle_behind_a_jittery_link) -> None:
+    """The real relay and vehicle: what is judged is the order of the fixes, not how fast they
+    came (the wall-clock limit only ends a hung run)."""
+    _, relay, link, clock = vehicle_behind_a_jittery_link
     state = FleetState([1], SITE)
-    raw, errors, true_ages = [], [], []
+    raw: list[float] = []
     asked = -1e9
-    end = time.monotonic() + 4.0
-    while time.monotonic() < end and len(raw) < 150:
+    hung = time.monotonic() + 120.0
+    while len(raw) < 150 and time.monotonic() < hung:
         if not raw and time.monotonic() - asked > 0.5 and 1 in link.peers:  # 10 Hz of GLOBAL_POSITION_INT
             link.send(commands.message_interval(MAV.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0).encode(link.mav, 1), 1)
             asked = time.monotonic()
         for msg in link.recv(0.05):
             record = decode(msg)
-            if not isinstance(record, GlobalPosition):
-                continue
-            now = clock.now()
-            true_age = fleet.sim_time() - record.time_boot  # how long ago the vehicle measured it
-            raw.append(record.time_boot)
-            if state.update(record, now) is not None:
-                errors.append(state.fix_ages(now)[0] - true_age)
-                true_ages.append(true_age)
+            if isinstance(record, GlobalPosition):
+                raw.append(record.time_boot)
+                state.update(record, clock.now())
     v = state.vehicles[1]
-    assert len(raw) >= 100, f"only {len(raw)} fixes in 4 s"
+    assert len(raw) >= 150, f"only {len(raw)} fixes before the run was given up as hung"
     running_max = np.maximum.accumulate(raw)
     late = int(np.sum(np.array(raw[1:]) <= running_max[:-1]))
     assert late > 10 and relay.stats["down"]["duplicated"] > 0  # the link really reordered and repeated
     assert v.stale_fixes == late and v.fixes == len(raw) - late
     assert v.time_boot == max(raw)
-    # Dated on arrival, a fix would look fresh (age 0) however long it travelled; dated by its
-    # time_boot through the least delay of the last second, its age is short only by that least delay.
-    assert np.mean(true_ages) > 0.08
-    assert abs(float(np.mean(errors))) < 0.4 * float(np.mean(true_ages))
-    # Once the offset has a second of fixes behind it (the first ones know only their own delay):
-    assert float(np.max(np.abs(errors[10:]))) < 0.2  # half the jitter
+
+
+# ------------------------------------------------------------------ the vehicle's clock rate
+def rate_arrivals(rate: float, seconds: float, seed: int = 0, slip: tuple[float, float] | None = None,
+                  **link) -> list[tuple[float, float]]:
+    """``(arrival, time_boot)`` of 10 Hz fixes (of the vehicle's clock) from a vehicle whose clock
+    runs ``rate`` times the station's, over ``seconds`` of the station's clock, through
+    :func:`jittery_link` (``link``: its impairments; none by default). ``slip`` = (at, for): the
+    vehicle's clock stood still ``for`` station seconds at ``at`` (an overloaded simulator)."""
+    boots = 50.0 + np.arange(0.0, rate * seconds, 0.1)
+    measured = T0 + (boots - 50.0) / rate
+    if slip is not None:
+        measured = np.where(measured > T0 + slip[0], measured + slip[1], measured)
+    settings = dict(jitter=0.0, duplicate=0.0, reorder=0.0) | link
+    return [(due, float(boots[k])) for k, due in jittery_link(measured, seed, **settings)]
+
+
+def first_verdict(arrivals: list[tuple[float, float]]) -> tuple[str | None, float, RateEstimate | None]:
+    """Fed one fix at a time: the first verdict, the station seconds of fixes it took, its estimate."""
+    rate = ClockRate()
+    est = None
+    for received, boot in arrivals:
+        rate.add(received, boot)
+        est = rate.estimate()
+        if est is not None and est.verdict() is not None:
+            return est.verdict(), est.seconds, est
+    return None, rate.seconds, est
+
+
+def test_a_clock_at_the_stations_rate_is_told_in_well_under_a_second_of_fixes() -> None:
+    verdict, seconds, est = first_verdict(rate_arrivals(1.0, 5.0))
+    assert verdict == "same" and seconds <= 1.0 and est.rate == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_clock_at_four_times_the_stations_is_told_off_once_there_are_enough_seconds() -> None:
+    verdict, seconds, est = first_verdict(rate_arrivals(4.0, 5.0))
+    assert verdict == "off" and RATE_MIN_SECONDS <= seconds <= RATE_MIN_SECONDS + 0.2
+    assert est.rate == pytest.approx(4.0, rel=0.01)
+
+
+LOSSY = dict(loss=0.2, jitter=0.1, duplicate=0.2, reorder=0.2)
+"""The lossy-link tests' setting (20 % loss, 100 ms jitter), reordered and repeated too."""
+BAD = dict(loss=0.3, jitter=0.4, delay=0.3, duplicate=0.2, reorder=0.2)
+"""Worse: 30 % loss, 300 ms delay and 400 ms of jitter."""
+
+
+@pytest.mark.parametrize("rate", [1.0, 4.0, 0.25, 1.1])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_rate_is_told_through_loss_jitter_reordering_and_repeats(rate, seed) -> None:
+    verdict, seconds, est = first_verdict(rate_arrivals(rate, 10.0, seed=seed, **LOSSY))
+    assert verdict == ("same" if RATE_BAND[0] <= rate <= RATE_BAND[1] else "off"), est
+    assert est.rate == pytest.approx(rate, rel=0.1), est
+    assert seconds <= 2.5, est  # told within a few seconds of fixes
+
+
+@pytest.mark.parametrize("rate", [1.0, 4.0, 0.25, 1.1])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_on_a_bad_link_the_rate_takes_longer_and_is_right_when_the_waiting_ends(rate, seed) -> None:
+    rate_now = ClockRate()
+    for received, boot in rate_arrivals(rate, 10.0, seed=seed, **BAD):  # the station waits 10 s at most
+        rate_now.add(received, boot)
+    est = rate_now.estimate()
+    assert est.verdict(final=True) == ("same" if RATE_BAND[0] <= rate <= RATE_BAND[1] else "off"), est
+    assert est.rate == pytest.approx(rate, rel=0.1), est
+    assert est.low <= rate <= est.high, est  # its error says how far it may be off
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_clock_that_stood_still_once_still_runs_at_the_stations_rate(seed) -> None:
+    """An overloaded simulator lets its time slip (vehicle_sim's MAX_LAG: at least a second of its
+    clock): the mean rate over those seconds is far below 1, the clock's rate is not."""
+    arrivals = rate_arrivals(1.0, 4.0, seed=seed, slip=(1.0, 1.0), jitter=0.02)
+    verdict, _, est = first_verdict(arrivals)
+    assert verdict == "same", est
+    assert (arrivals[-1][1] - arrivals[0][1]) / (arrivals[-1][0] - arrivals[0][0]) < 0.8  # what one slope would say
+
+
+def test_fixes_fed_to_the_fleet_state_give_each_vehicle_its_rate_late_and_repeated_ones_too() -> None:
+    fleet = FleetState([1, 2], SITE)
+    fast = [(r, b, 1) for r, b in rate_arrivals(4.0, 3.0, seed=4, **LOSSY)]
+    same = [(r, b, 2) for r, b in rate_arrivals(1.0, 3.0, seed=5, **LOSSY)]
+    for received, boot, system in sorted(fast + same):
+        fleet.update(fix(boot, system=system), received)
+    rates = fleet.clock_rates()
+    assert rates[1][1] == "off" and rates[1][0].rate == pytest.approx(4.0, rel=0.05)
+    assert rates[2][1] == "same" and rates[2][0].rate == pytest.approx(1.0, rel=0.05)
+    assert fleet.vehicles[1].stale_fixes > 0  # some came late or twice, and still counted for the rate
+    assert rates[1][0].samples > fleet.vehicles[1].fixes
+
+
+def test_a_reboot_starts_the_rate_afresh_and_too_few_fixes_tell_nothing() -> None:
+    rate = ClockRate()
+    assert rate.estimate() is None
+    for received, boot in rate_arrivals(4.0, 3.0):
+        rate.add(received, boot)
+    assert rate.estimate().verdict() == "off"
+    rate.add(T0 + 3.1, 0.1)  # booted again
+    assert rate.estimate() is None and rate.seconds == 0.0
+
+
+def test_a_rate_not_settled_in_time_goes_by_its_value_when_there_is_no_more_waiting() -> None:
+    est = RateEstimate(rate=1.3, error=0.1, seconds=RATE_MIN_SECONDS + 1.0, samples=40)
+    assert est.verdict() is None and est.verdict(final=True) == "off"
+    assert RateEstimate(1.2, 0.1, RATE_MIN_SECONDS + 1.0, 40).verdict(final=True) == "same"
+    assert RateEstimate(4.0, 0.1, RATE_MIN_SECONDS / 2, 10).verdict(final=True) is None  # too soon to say
 
 
 # ------------------------------------------------------------------ impossible telemetry

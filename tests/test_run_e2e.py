@@ -2,7 +2,8 @@
 quadrotors, flies the paper's line-to-circle reconfiguration and writes its .tlog. The verdict
 is recomputed from the .tlog by :mod:`gcs.flight_log`, which shares no bookkeeping with the
 ground station: the formation reached, no pair ever closer than D_safe, every vehicle's
-setpoints streamed at >= 10 Hz, every setpoint finite and addressed to a vehicle of the scenario.
+setpoints streamed at >= 10 Hz (the median gap a period, none longer than the beats a lossy
+link may drop), every setpoint finite and addressed to a vehicle of the scenario.
 """
 
 from __future__ import annotations
@@ -11,13 +12,13 @@ import json
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from gcs.flight_log import flight_metrics, load_flight
 from gcs.scenario import load_scenario
+from gcs.station.mission import StationOptions
 from mavlink_bridge.tlog import read_tlog
 
 NINE = "table10-line-to-circle-9"
@@ -74,6 +75,15 @@ def test_every_vehicle_got_its_setpoints_at_ten_hertz_and_only_sane_ones(nine_ua
             assert tilt <= math.radians(30.0) + 1e-4  # ANGLE_MAX
         times.setdefault(msg.target_system, []).append(t)
     assert sorted(times) == list(range(1, 10))
+    # The largest gap a 10 Hz stream may have: one period, and the ``missed_setpoints`` beats in
+    # a row the station allows a lossy link to drop (its own sending drops none). A longer silence
+    # on the station's side is the stream pausing (while a plan is made, say), not a 10 Hz stream.
+    options = StationOptions()
+    longest = (1 + options.missed_setpoints) / options.setpoint_rate
     for sysid, ts in times.items():
         gaps = np.diff(ts)  # tlog stamps are in the run's (simulated) seconds
         assert np.median(gaps) <= 0.1 + 1e-3, f"vehicle {sysid}: median setpoint gap {np.median(gaps):.3f} s"
+        worst = int(np.argmax(gaps))
+        assert gaps[worst] <= longest + 1e-3, (
+            f"vehicle {sysid}: no setpoint for {gaps[worst]:.3f} s from t = {ts[worst] - ts[0]:.2f} s of its stream "
+            f"(> {longest:.1f} s: {int(np.sum(gaps > longest + 1e-3))} gaps that long)")

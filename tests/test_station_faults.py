@@ -9,7 +9,6 @@ its own process. Every verdict is read from what the station wrote (its report) 
 
 from __future__ import annotations
 
-import re
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from gcs.bench.station_runs import NINE, SPEEDUP, FleetGroups, Station, free_por
 from gcs.flight_log import flight_metrics, load_flight
 from gcs.scenario import load_scenario
 from gcs.station.launch import homes_under_starts
+from gcs.station.mission import StationOptions
 
 SC = load_scenario(NINE)
 HOMES = homes_under_starts(SC)
@@ -39,11 +39,6 @@ def _judge(out: Path, systems: list[int]):
     return flight_metrics(load_flight(out / "flight.tlog"), scenario=SC, systems=systems)
 
 
-def _lost_time(report: dict, system: int) -> float:
-    (t,) = [e["t"] for e in report["vehicles_lost"] if e["system"] == system]
-    return t
-
-
 @pytest.mark.parametrize("victim", [9, 5], ids=["follower", "leader"])
 def test_a_vehicle_lost_mid_manoeuvre_is_dropped_avoided_and_the_rest_complete(tmp_path, fleets, victim) -> None:
     port = free_port()
@@ -59,25 +54,33 @@ def test_a_vehicle_lost_mid_manoeuvre_is_dropped_avoided_and_the_rest_complete(t
     assert report["reached"] and [e["system"] for e in report["vehicles_lost"]] == [victim]
     survivors = [s for s in range(1, 10) if s != victim]
     assert sorted(report["final_members"]) == survivors
-    # declared lost after lost_after (3 s) of silence, at the next horizon (1 s) at the latest
-    # (two, should the busy machine stretch one), by the station's clock
-    (line,) = [e["text"] for e in report["events"] if f"vehicle {victim} lost" in e["text"]]
-    silence = float(re.search(r"no heartbeat for ([0-9.]+) s", line).group(1))
-    assert 3.0 <= silence <= 3.0 + 2.0, line
+    assert any("vehicle clocks run" in line for line in station.lines)  # measured, and found the same
     if victim == 5:
         assert any("leads now" in line for line in station.lines)
+    flight = load_flight(tmp_path / "flight.tlog")
+    # Declared lost after lost_after (3 s) of silence, at the next horizon (1 s) at the latest
+    # (two, should the busy machine stretch one), graded from the .tlog (stamped by the station's
+    # clock as frames came and went): from the last frame heard from the victim to when the
+    # station dropped it. It streams a member's setpoints until it drops it, every member's in
+    # one round (within milliseconds), so the drop lies between the round that last had the
+    # victim and the next round (a survivor's next setpoint more than half a period later).
+    silent = flight.systems[victim].last
+    last_to_victim = float(flight.setpoint_times[victim].max())
+    later = last_to_victim + 0.5 / StationOptions().setpoint_rate
+    next_to_others = min(float(ts[ts > later].min()) for s, ts in flight.setpoint_times.items()
+                         if s in survivors and np.any(ts > later))
+    assert next_to_others - last_to_victim <= 1.0, (last_to_victim, next_to_others)  # the tlog pins the drop
+    assert next_to_others - silent >= 3.0, f"dropped {next_to_others - silent:.2f} s after its last frame"
+    assert last_to_victim - silent <= 3.0 + 2.0, f"still sent setpoints {last_to_victim - silent:.2f} s after its last frame"
     m = _judge(tmp_path, survivors)
     assert not m.breaches and m.least_separation >= SC.controller.d_safe
     assert m.final_error_rms < SC.controller.error_tolerance  # 8 slots, 8 vehicles: the shrunk formation
     # after the loss the survivors keep D_safe from where the lost vehicle was last heard
-    flight = load_flight(tmp_path / "flight.tlog")
     tracks, _ = flight.positions(SC.site)
-    t_lost = _lost_time(report, victim)
-    vt, vp = tracks[victim]
-    last = vp[-1]
+    last = tracks[victim][1][-1]
     for s in survivors:
         t, p = tracks[s]
-        after = p[t >= t_lost - 3.0]
+        after = p[t >= silent]
         assert np.linalg.norm(after - last, axis=1).min() >= SC.controller.d_safe
 
 

@@ -13,6 +13,10 @@ The link may lose, delay, duplicate and reorder what the vehicles send, so:
   the last :data:`OFFSET_WINDOW` seconds (the quickest delivery: a windowed minimum follows a
   vehicle whose clock slips), and ``fix_time = time_boot + offset``; dead reckoning
   (:meth:`VehicleState.position_at`) runs from that time;
+* each vehicle's clock rate against the station's (:class:`ClockRate`: its ``time_boot``
+  seconds per station second, 1 when both run at the same speed-up) is measured on the lower
+  envelope of its fixes' delays, so that a fleet started at another ``--speedup`` than the
+  station is told before it flies;
 * a vehicle is *heard* while anything keeps coming from it (``lost_after`` seconds of
   silence: lost), not only its 1 Hz heartbeats: at 20 % loss three in a row go missing
   somewhere in a 9-vehicle minute;
@@ -43,6 +47,16 @@ CONFIRM = 5
 vehicle really is elsewhere: a GPS glitch resolved, a vehicle carried by hand)."""
 TEXT_REPEAT = 0.5
 """Seconds within which the same STATUSTEXT again is a duplicate, not a new message."""
+RATE_WINDOW = 10.0
+"""Station seconds of fixes over which a vehicle's clock rate is measured."""
+RATE_BIN = 0.2
+"""Station seconds per bin of the rate's lower envelope: the least delayed fix of each bin stands for it."""
+RATE_LAGS = 3
+"""Local rates from each bin's representative to the next this many."""
+RATE_BAND = (0.8, 1.25)
+"""A vehicle clock rate (its seconds per station second) inside this band is the station's own."""
+RATE_MIN_SECONDS = 2.0
+"""Station seconds of fixes before a rate outside :data:`RATE_BAND` is believed."""
 
 
 class ClockOffset:
@@ -68,6 +82,120 @@ class ClockOffset:
 
     def reset(self) -> None:
         self._samples.clear()
+
+
+@dataclass(frozen=True)
+class RateEstimate:
+    """A vehicle's clock rate: its ``time_boot`` seconds per station second."""
+
+    rate: float
+    error: float
+    """About one standard error of ``rate`` (from the scatter of the local rates)."""
+    seconds: float
+    """Station seconds of fixes it was measured over."""
+    samples: int
+
+    @property
+    def low(self) -> float:
+        return self.rate - 2.0 * self.error
+
+    @property
+    def high(self) -> float:
+        return self.rate + 2.0 * self.error
+
+    def verdict(self, band: tuple[float, float] = RATE_BAND, min_seconds: float = RATE_MIN_SECONDS,
+                final: bool = False) -> str | None:
+        """``same`` when the rate is surely inside ``band``; ``off`` when, over at least
+        ``min_seconds``, it is surely outside; None while it cannot be told yet. ``final``
+        (no more waiting): what cannot be told goes by the rate itself, after ``min_seconds``."""
+        if band[0] <= self.low and self.high <= band[1]:
+            return "same"
+        if self.seconds >= min_seconds and (self.high < band[0] or self.low > band[1]):
+            return "off"
+        if final and self.seconds >= min_seconds:
+            return "same" if band[0] <= self.rate <= band[1] else "off"
+        return None
+
+
+class ClockRate:
+    """How fast a vehicle's boot clock runs against the station's clock, from its fixes.
+
+    A fix measured at station time ``m`` carries ``time_boot = rate * m + c`` and arrives at
+    ``m + delay``: the link adds a delay that is never below some least value but jitters,
+    repeats and reorders (and the station stamps a whole batch at once). So:
+
+    * the fixes of the last :data:`RATE_WINDOW` station seconds are put in bins of
+      :data:`RATE_BIN` by arrival; each bin is represented by its least delayed fix (the least
+      ``received - time_boot / rate``: the lower envelope, where the jitter is smallest);
+    * the local rates, ``d time_boot / d received`` between each bin's representative and the
+      next :data:`RATE_LAGS`, have as median the rate (iterated from 1: the envelope depends on
+      it). A median of local rates, not one slope over the window, so that a clock that stood
+      still once (an overloaded simulator lets its time slip) spoils a few local rates, not the
+      estimate;
+    * its error is the scatter of the local rates (scaled median absolute deviation) over the
+      square root of how many there are (divided by the lags: they share representatives), at
+      least 1 %.
+
+    A ``time_boot`` :data:`REBOOT_GAP` behind the latest is a reboot: the measure starts again.
+    """
+
+    def __init__(self, window: float = RATE_WINDOW, bin_seconds: float = RATE_BIN, lags: int = RATE_LAGS) -> None:
+        self.window = float(window)
+        self.bin_seconds = float(bin_seconds)
+        self.lags = int(lags)
+        self._samples: deque[tuple[float, float]] = deque()  # (received, time_boot) in arrival order
+        self._latest_boot = -math.inf
+
+    def add(self, received: float, boot: float) -> None:
+        if not (math.isfinite(received) and math.isfinite(boot)):
+            return
+        if boot < self._latest_boot - REBOOT_GAP:
+            self.reset()
+        self._latest_boot = max(self._latest_boot, boot)
+        self._samples.append((received, boot))
+        while self._samples and self._samples[0][0] < received - self.window:
+            self._samples.popleft()
+
+    def reset(self) -> None:
+        self._samples.clear()
+        self._latest_boot = -math.inf
+
+    @property
+    def seconds(self) -> float:
+        """Station seconds between the first and the last fix kept."""
+        return self._samples[-1][0] - self._samples[0][0] if len(self._samples) > 1 else 0.0
+
+    def estimate(self) -> RateEstimate | None:
+        """The rate now; None before there are at least four local rates."""
+        if len(self._samples) < 4:
+            return None
+        data = np.array(self._samples, dtype=float)
+        t, b = data[:, 0], data[:, 1]
+        bins = np.floor((t - t.min()) / self.bin_seconds).astype(int)
+        rate, slopes = 1.0, np.empty(0)
+        for _ in range(3):
+            key = t - b / rate  # the delay, up to a constant, when ``rate`` is right
+            order = np.lexsort((key, bins))  # by bin, least delay first
+            first = order[np.r_[True, np.diff(bins[order]) != 0]]
+            rt, rb = t[first], b[first]
+            parts = []
+            for lag in range(1, self.lags + 1):
+                dt = rt[lag:] - rt[:-lag]
+                ok = dt > 0.5 * self.bin_seconds
+                parts.append((rb[lag:] - rb[:-lag])[ok] / dt[ok])
+            slopes = np.concatenate(parts)
+            if slopes.size < 4:
+                return None
+            new = float(np.median(slopes))
+            if not new > 0:
+                return None
+            if abs(new - rate) <= 1e-6 * rate:
+                rate = new
+                break
+            rate = new
+        spread = 1.4826 * float(np.median(np.abs(slopes - rate)))
+        error = max(0.01 * rate, 1.25 * spread / math.sqrt(slopes.size / self.lags))
+        return RateEstimate(rate, error, float(t.max() - t.min()), int(t.size))
 
 
 @dataclass
@@ -103,10 +231,17 @@ class VehicleState:
     _jump: tuple[np.ndarray, float, int] | None = field(default=None, repr=False)
     """A run of fixes elsewhere: (last position, its time_boot, how many in a row)."""
     clock: ClockOffset = field(default_factory=ClockOffset, repr=False)
+    rate: ClockRate = field(default_factory=ClockRate, repr=False)
+    """How fast its boot clock runs against the station's (every fix that carries one counts)."""
 
     @property
     def mode_name(self) -> str:
         return mode_name(self.mode) if self.mode is not None else "?"
+
+    @property
+    def clock_rate(self) -> RateEstimate | None:
+        """Its boot clock's seconds per station second (1 at the station's speed-up), None until measured."""
+        return self.rate.estimate()
 
     @property
     def clock_offset(self) -> float | None:
@@ -169,6 +304,7 @@ class FleetState:
             return self._reject(v, now, f"latitude {record.latitude:g}, longitude {record.longitude:g}, "
                                         f"altitude {record.altitude:g}")
         boot = float(record.time_boot)
+        v.rate.add(now, boot)  # late, repeated or implausible, its time_boot is still the vehicle's clock
         if v.time_boot is not None and boot <= v.time_boot:
             if boot >= v.time_boot - REBOOT_GAP:
                 v.stale_fixes += 1
@@ -247,6 +383,15 @@ class FleetState:
         """Seconds since each vehicle's last fix was measured."""
         return np.array([now - (self.vehicles[s].fix_time if self.vehicles[s].fix_time is not None else -np.inf)
                          for s in self.systems])
+
+    def clock_rates(self, systems: list[int] | None = None, final: bool = False) -> dict[int, tuple[RateEstimate | None, str | None]]:
+        """Each vehicle's clock rate and its verdict (``same``, ``off`` or None: not known yet;
+        ``final``: see :meth:`RateEstimate.verdict`)."""
+        out = {}
+        for s in self.systems if systems is None else systems:
+            est = self.vehicles[s].clock_rate
+            out[s] = (est, est.verdict(final=final) if est is not None else None)
+        return out
 
     def last_text(self, system: int) -> str | None:
         texts = self.vehicles[system].texts

@@ -380,7 +380,7 @@ class GroundStation:
     # ------------------------------------------------------------------ phases
     def discover(self) -> None:
         """Wait for the scenario's vehicles (all, or ``min_vehicles`` of them), ask for their
-        telemetry and read their limits."""
+        telemetry, read their limits and make sure their clocks run at the station's rate."""
         self.event(f"waiting for {len(self.systems)} vehicles on {self.link.url}")
         timeout = self.options.discover_timeout
         # By heartbeat: a vehicle's mode and arming come in it, and a station that restarts
@@ -403,6 +403,47 @@ class GroundStation:
             missing = [s for s in self.present if self.fleet.vehicles[s].position is None]
             raise MissionError(f"vehicles {_ids(missing)} sent no GLOBAL_POSITION_INT after SET_MESSAGE_INTERVAL")
         self.read_limits()
+        # Vehicles started at another --speedup than the station fly every plan at the wrong
+        # speed (horizons of swinging error): their fixes' time_boot says how fast their clocks
+        # run against ours. Waited for only until every rate is told (under a second of fixes on
+        # a clean link), at most 10 s; one clearly off stops the mission here, before take-off.
+        rates = lambda: self.fleet.clock_rates(self.present)  # noqa: E731
+        self.wait_until(lambda: all(verdict is not None for _, verdict in rates().values()), 10.0)
+        told = self.fleet.clock_rates(self.present, final=True)
+        off = [(s, est) for s, (est, verdict) in told.items() if verdict == "off"]
+        times = lambda r: f"{r:.1f}" if r >= 0.95 else f"{r:.2f}"  # noqa: E731  (4.0x, 0.25x)
+        # A simulator says its speed-up (SIM_SPEEDUP: ArduPilot SITL's and vehicle_sim's). One at
+        # the station's own whose clock runs slow is a machine that cannot keep up with it (its
+        # time slips), not a wrong --speedup: said, and flown as before.
+        vs = self.fleet.vehicles
+        asked = [s for s, _ in off]
+        answered = lambda: all("SIM_SPEEDUP" in vs[s].params for s in asked)  # noqa: E731
+        for _ in range(3 if asked else 0):  # asked again for what a lossy link dropped
+            for s in asked:
+                if "SIM_SPEEDUP" not in vs[s].params:
+                    self.link.send(commands.param_request_read(self.link.mav, s, "SIM_SPEEDUP"), s)
+            if self.wait_until(answered, 0.5):
+                break
+        ours = lambda s: math.isclose(vs[s].params.get("SIM_SPEEDUP", math.nan), self.clock.speedup, rel_tol=0.01)  # noqa: E731
+        behind, off = [(s, e) for s, e in off if ours(s)], [(s, e) for s, e in off if not ours(s)]
+        if off:
+            (first, est), others = off[0], off[1:]
+            says = vs[first].params.get("SIM_SPEEDUP")
+            notes = [f"its SIM_SPEEDUP {says:g}, the station's --speedup {self.clock.speedup:g}"] if says and says > 0 else []
+            if others:
+                lo, hi = times(min(e.rate for _, e in others)), times(max(e.rate for _, e in others))
+                notes.append(f"vehicles {_ids([s for s, _ in others])}: {lo if lo == hi else f'{lo}-{hi}'}x")
+            also = f" ({'; '.join(notes)})" if notes else ""
+            raise MissionError(f"vehicle {first}'s clock runs {times(est.rate)}x the ground station's{also}: "
+                               "start the vehicles and the station at the same --speedup")
+        known = [est.rate for est, verdict in told.values() if verdict is not None]
+        unsure = [s for s, (_, verdict) in told.items() if verdict is None]
+        text = f"vehicle clocks run {min(known):.2f}-{max(known):.2f}x the ground station's" if known else "vehicle clocks"
+        if behind:
+            text += (f" (vehicles {_ids([s for s, _ in behind])}: {times(min(e.rate for _, e in behind))}x although at the "
+                     f"station's --speedup {self.clock.speedup:g}: this machine cannot keep up with their simulation, "
+                     "a lower --speedup for both would fly truer)")
+        self.event(text + (f" (vehicles {_ids(unsure)}: too few fixes in 10 s to measure; flying on)" if unsure else ""))
 
     def read_limits(self, timeout: float = 3.0) -> None:
         """Ask every vehicle for its speed and acceleration limits (PARAM_REQUEST_READ)."""
