@@ -304,8 +304,9 @@ class SafetyGate:
         if self.obstacles:
             centres = np.array([o.center for o in self.obstacles], dtype=float)
             limits = np.array([o.radius for o in self.obstacles], dtype=float) + 0.5 * self.d_safe
-            d = np.linalg.norm(X[:, :, None, :] - centres, axis=3).min(axis=0) - np.hypot(rxy, rz)[:, None]
-            gap = (d - limits).min(axis=1)                            # (N,)
+            rel = X[:, :, None, :] - centres                           # (S, N, K, 3)
+            d = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - rxy[:, None], np.abs(rel[..., 2]) - rz[:, None])
+            gap = (d.min(axis=0) - limits).min(axis=1)                # (N,)
             clearance = float(gap.min())
             for v in np.flatnonzero(gap < 0):
                 floor = 0.0 if floors is None else min(0.0, floors.get((int(v), int(v)), 0.0))

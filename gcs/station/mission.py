@@ -44,6 +44,11 @@ from .membership import Formation, LostVehicle
 from .vehicle_limits import PARAMETERS, VehicleLimits
 
 
+STREAM_GAP_DECAY = 0.99
+"""Per streamed set, the factor by which the remembered longest gap fades (about 30 s at 10 Hz
+to a third): a plan's pause in the stream is remembered from one horizon to the next."""
+
+
 class MissionError(RuntimeError):
     """The mission cannot go on (a vehicle not found, not ready, lost, or a safety breach);
     ``str()`` is one line that says which vehicle and why."""
@@ -190,6 +195,11 @@ class GroundStation:
         """The one safety gate; its copter model gets the vehicles' limits once they are read."""
         self._open_breaches: dict[tuple[int, int], dict] = {}
         self._unsafe_said = -math.inf
+        self._held: set[int] = set()
+        """Vehicles the gate braked since the fleet last made progress (a deadlock's suspects)."""
+        self._last_stream: float | None = None
+        self._stream_gap = 0.0
+        """The longest recent gap between two streamed sets (s): the gate checks each set held that long."""
         self.priority: list[int] = list(self.systems)
         """Right of way in the gate, first = keeps going (the leader first while reconfiguring)."""
         self._next_heartbeat = -math.inf
@@ -257,7 +267,11 @@ class GroundStation:
             return
         systems = list(self._velocity)
         period = 1.0 / self.options.setpoint_rate
-        holds = (period, period * (1 + self.options.missed_setpoints))
+        now = self.clock.now()
+        if self._last_stream is not None:  # the station's own gaps (a plan is made in this loop)
+            self._stream_gap = max(now - self._last_stream, STREAM_GAP_DECAY * self._stream_gap)
+        self._last_stream = now
+        holds = (period, max(period, self._stream_gap) + period * self.options.missed_setpoints)
         sent = self.guard(systems, np.stack([self._velocity[s] for s in systems]), holds).velocities
         for s, v in zip(systems, sent):
             if self.options.encoder == "attitude":
@@ -296,6 +310,7 @@ class GroundStation:
         decision = gate.filter(self.snapshot(systems, now), proposal, holds)
         if decision.intervened:
             self.outcome.gate_interventions += 1
+            self._held.update(systems[i] for i in np.flatnonzero(decision.levels >= 2))
         if not decision.ok:
             self.outcome.gate_unsafe += 1
             if now - self._unsafe_said >= 1.0:
@@ -732,14 +747,16 @@ class GroundStation:
             # over (the vehicles held back go first), and the report says so.
             if erms < best_error - 0.05 * max(tolerance, 1.0):
                 best_error, progress_at = erms, now
+                self._held.clear()
             elif held_back and now - progress_at > self.options.deadlock_after:
-                stuck = [systems[i] for i in decision.changed] if decision is not None else []
-                self.priority = stuck + [s for s in self.priority if s not in stuck]
+                names = sorted(self._held) or ([systems[i] for i in decision.changed] if decision is not None else [])
+                self.priority = names + [s for s in self.priority if s not in names]
                 what = (f"{phase}: deadlock (RMS error {erms:.2f} m, no progress for {now - progress_at:.0f} s "
-                        f"with the gate holding vehicles back): right of way given to vehicles {_ids(stuck) or 'none'}")
+                        f"with the gate holding vehicles back): right of way given to vehicles {_ids(names) or 'none'}")
                 self.outcome.deadlocks.append(what)
                 self.event(what)
-                progress_at, held_back = now, False
+                progress_at, held_back, best_error = now, False, math.inf
+                self._held.clear()
             solve_sim = solve_wall * self.clock.speedup
             solve_est = solve_sim if k == 0 else 0.7 * solve_est + 0.3 * solve_sim
             row = HorizonRow(
