@@ -29,6 +29,7 @@ from threadpoolctl import threadpool_limits
 from gcs.assignment import assign_targets
 from gcs.rhc import Obstacle, RecedingHorizonController, RHCConfig
 from gcs.safety import FleetSnapshot, GateDecision, SafetyGate
+from gcs.safety.gate import TRACKING_FLOOR, TRACKING_XY
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import GUIDED, LAND, MAV
@@ -715,7 +716,10 @@ class GroundStation:
                 if stale.size:
                     self.event(f"{phase}: telemetry from vehicles {_ids([systems[i] for i in stale])} "
                                f"{ages[stale].max():.2f} s old: told to stop and kept clear of")
-                ctl.obstacles = obstacles
+                # The planner sees each keep-out wider by the room the gate keeps for a copter's
+                # tracking at full speed, so that it routes where the gate lets it fly.
+                room = TRACKING_FLOOR + TRACKING_XY * self.limits.speed_xy
+                ctl.obstacles = tuple(Obstacle(o.center, o.radius + room) for o in obstacles)
                 x_plan = self._positions(systems, now + solve_est)
                 # Nothing goes out while the plan is made: send just before, so the gap in each
                 # vehicle's stream is the plan time, not up to a period more.
