@@ -192,7 +192,7 @@ class GroundStation:
         """Desired velocity of each system (scenario frame); streamed through the gate by :meth:`pump`."""
         self._sent: dict[int, np.ndarray] = {}
         """The last velocity each system was sent (after the gate): what it is flying now."""
-        self.gate = SafetyGate(scenario.controller.d_safe, VehicleLimits().response())
+        self.gate = SafetyGate(scenario.controller.d_safe, VehicleLimits())
         """The one safety gate; its copter model gets the vehicles' limits once they are read."""
         self._open_breaches: dict[tuple[int, int], dict] = {}
         self._unsafe_said = -math.inf
@@ -478,7 +478,7 @@ class GroundStation:
                 if name in PARAMETERS:
                     limits = limits.with_parameter(name, value)
         self.limits = limits
-        self.gate.response = limits.response()
+        self.gate.response = limits
         silent = [v.system for v in vehicles if not all(n in v.params for n in PARAMETERS)]
         note = f" (ArduPilot defaults for vehicles {_ids(silent)}, which did not answer)" if silent else ""
         self.event(f"vehicle limits: {limits.speed_xy:g} m/s horizontal, {limits.speed_up:g} up, "

@@ -36,14 +36,11 @@ PARAMETERS = {
 
 
 @dataclass(frozen=True)
-class VehicleLimits:
-    speed_xy: float = 10.0
-    speed_up: float = 2.5
-    speed_down: float = 1.5
-    accel_xy: float = 2.5
-    accel_z: float = 1.0
-    jerk_xy: float = 5.0
-    jerk_z: float = 5.0
+class VehicleLimits(CopterResponse):
+    """The fleet's limits (the most restrictive of its vehicles' parameters): what the safety gate
+    predicts a copter flies (:class:`~gcs.safety.copter.CopterResponse`, whose speed,
+    acceleration and jerk fields these are), and how a plan is shaped to it."""
+
     braking: float = 0.5
     """Fraction of the acceleration the stopping rule counts on (the rest absorbs the lag)."""
     gain: float = 0.7
@@ -58,11 +55,6 @@ class VehicleLimits:
         if not si > 0:
             return self
         return replace(self, **{field: min(getattr(self, field), si)})
-
-    def response(self) -> CopterResponse:
-        """How a copter with these limits flies a velocity setpoint (what the safety gate predicts)."""
-        return CopterResponse(speed_xy=self.speed_xy, speed_up=self.speed_up, speed_down=self.speed_down,
-                              accel_xy=self.accel_xy, accel_z=self.accel_z, jerk_xy=self.jerk_xy, jerk_z=self.jerk_z)
 
     def shape(self, velocities: np.ndarray, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Velocities ``(N, 3)`` (z up) capped by the speed limits and the stopping rule."""
