@@ -24,7 +24,7 @@ is instantaneous, so the path is the plan's straight segments.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -68,8 +68,6 @@ class CopterResponse:
     lag: float = 0.1
     """Seconds the vehicle runs behind its shaped reference (the position and velocity loops; 0.59 s
     to 10 % of a 5 m/s step is 0.45 s of jerk ramp and this). Held as a delay on every target."""
-    tau: float = 0.0
-    """Seconds of the first-order lag with which the vehicle's velocity follows its reference."""
     step: float = 0.1
     """Seconds between predicted samples (the chord between two samples strays from the
     reference by at most ``accel · step² / 8``, counted in the gate's margin)."""
@@ -85,21 +83,6 @@ class CopterResponse:
             raise ValueError(f"lag must be a non-negative number of seconds, got {self.lag}")
 
     ideal = False
-
-    @property
-    def accel(self) -> float:
-        """The largest acceleration on any axis (m/s^2), for bounds."""
-        return math.hypot(self.accel_xy, self.accel_z)
-
-    def with_limits(self, **limits: float) -> "CopterResponse":
-        return replace(self, **limits)
-
-    def stopping_distance(self, speed: float | np.ndarray) -> np.ndarray:
-        """Horizontal metres a vehicle at ``speed`` flies once told to stop, lag included (the
-        jerk ramp ``a/j``, then ``v²/2a``; an upper bound of the shaped braking)."""
-        v = np.asarray(speed, dtype=float)
-        ramp = self.accel_xy / self.jerk_xy
-        return v * (self.lag + ramp) + v * v / (2.0 * self.accel_xy)
 
     def predict(
         self,
@@ -129,7 +112,6 @@ class CopterResponse:
         jxy, jz, axy, az = self.jerk_xy * dt, self.jerk_z * dt, self.accel_xy, self.accel_z
         knee_xy, knee_z = self.jerk_xy / (kxy * kxy), self.jerk_z / (kz * kz)
         xs, vs = [x], [v]
-        va = v
         zero = np.zeros_like(x)
         for s in range(int(math.ceil(self.max_time / dt))):
             t = s * dt
@@ -150,14 +132,10 @@ class CopterResponse:
             wz = np.copysign(np.minimum(np.minimum(wz, mz / dt), az), ez)
             a = np.column_stack([a[:, 0] + f * dax, a[:, 1] + f * day, a[:, 2] + np.clip(wz - a[:, 2], -jz, jz)])
             v = v + a * dt
-            if self.tau > 0:
-                va = va + (v - va) * min(1.0, dt / self.tau)
-            else:
-                va = v
-            x = x + va * dt
+            x = x + v * dt
             xs.append(x)
-            vs.append(va)
-            if t >= last and max(np.abs(v).max(), np.abs(va).max()) < STOPPED_SPEED and np.abs(a).max() < 0.1:
+            vs.append(v)
+            if t >= last and np.abs(v).max() < STOPPED_SPEED and np.abs(a).max() < 0.1:
                 break
         return Prediction(np.stack(xs), np.stack(vs), dt)
 
@@ -173,5 +151,3 @@ class IdealResponse:
     """The paper's vehicle (eq. (28)): it flies a velocity at once and stops at once."""
 
     ideal = True
-    lag: float = 0.0
-    accel: float = math.inf

@@ -52,7 +52,7 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .copter import CopterResponse, IdealResponse, Prediction
+from .copter import CopterResponse, IdealResponse
 from .segments import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
 
 __all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z"]
@@ -357,10 +357,3 @@ def _candidate_pairs(x: np.ndarray, reach: np.ndarray, d_safe: float) -> tuple[n
         I, J = pairs[:, 0], pairs[:, 1]
     near = np.linalg.norm(x[I] - x[J], axis=1) <= reach[I] + reach[J] + d_safe
     return I[near], J[near]
-
-
-def prediction_of(snapshot: FleetSnapshot, response: CopterResponse, velocities: np.ndarray, hold: float,
-                  delay: float = 0.05) -> Prediction:
-    """The gate's predicted paths for ``velocities`` held ``hold`` s then braked (for figures and tests)."""
-    return response.predict(snapshot.positions, snapshot.velocities, snapshot.accelerations,
-                            [(delay, snapshot.commands), (hold, velocities)])
