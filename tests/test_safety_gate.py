@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcs.safety import CopterResponse, FleetSnapshot, SafetyGate
-from gcs.safety.gate import TRACKING_FLOOR, TRACKING_XY, TRACKING_Z
+from gcs.safety.gate import TRACKING_FLOOR, TRACKING_XY, TRACKING_Z, tracking_ramp
 from vehicle_sim import control as C
 from vehicle_sim.control import FleetControl
 from vehicle_sim.physics import FleetPhysics
@@ -174,10 +174,11 @@ def test_the_copters_stay_within_the_uncertainty_the_gate_allows_them(seed: int,
         actual.append(ned_to_enu(ctl.phys.pos[0]))
     err = np.array(actual) - pred.positions[:, 0]
     change = np.abs(np.stack([after - v0, before - v0, after, v0]))
-    r_xy = TRACKING_FLOOR + TRACKING_XY * np.hypot(change[:, 0], change[:, 1]).max()
-    r_z = TRACKING_FLOOR + TRACKING_Z * change[:, 2].max()
-    assert np.hypot(err[:, 0], err[:, 1]).max() <= r_xy
-    assert np.abs(err[:, 2]).max() <= r_z
+    ramp = tracking_ramp(pred.times)
+    r_xy = TRACKING_FLOOR + ramp * TRACKING_XY * np.hypot(change[:, 0], change[:, 1]).max()
+    r_z = TRACKING_FLOOR + ramp * TRACKING_Z * change[:, 2].max()
+    assert np.all(np.hypot(err[:, 0], err[:, 1]) <= r_xy)  # at every sample
+    assert np.all(np.abs(err[:, 2]) <= r_z)
 
 
 def test_braking_from_five_metres_per_second_matches_arducopter_sitl() -> None:

@@ -104,4 +104,7 @@ def test_a_vehicle_whose_position_goes_stale_is_told_to_stop_and_the_others_fly_
     time.sleep(0.3)
     speeds = {s: [np.hypot(m.vx, m.vy) for m in vehicles.received[s][-10:]] for s in (1, 2, 3)}
     assert speeds[3] and max(speeds[3]) == 0.0, speeds[3]  # the stale one: stopped
-    assert max(speeds[1]) > 0.1 and max(speeds[2]) > 0.1  # the others: flown towards their slots
+    # vehicle 1, 10 m from the stale one, flies on to its slot; vehicle 2, 5 m from it, is inside
+    # where the stale vehicle may be by now (its acceleration unknown for the fix's age: the
+    # safety gate's margin) and is held there, braked, until the fix is fresh again
+    assert max(speeds[1]) > 0.1 and max(speeds[2]) == 0.0

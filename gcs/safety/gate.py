@@ -33,7 +33,7 @@ vertical apart, since copters lag more in climb than in translation):
 
 * ``accel · age²`` for a fix ``age`` seconds old (the vehicle's acceleration unknown within its
   limit while dead-reckoned, and the velocity error that leaves, braked out at the same limit);
-* ``k · Δv`` for a velocity change ``Δv`` in the vehicle's schedule (from what it flies now to
+* ``k · Δv · min(1, t / TRACKING_RAMP)`` for a velocity change ``Δv`` in the vehicle's schedule (from what it flies now to
   what it is told, and to rest): how far a copter strays from the shaped reference
   (``TRACKING_XY``, ``TRACKING_Z``, measured on ``vehicle_sim`` against random velocity steps,
   the worst case with headroom; ``formation bench safety`` prints them again);
@@ -55,13 +55,16 @@ from scipy.spatial import cKDTree
 from .copter import CopterResponse, IdealResponse
 from .segments import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
 
-__all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z"]
+__all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z", "tracking_ramp"]
 
 TRACKING_XY = 0.22
 """Metres of horizontal tracking error per m/s of horizontal velocity change (0.19 measured)."""
 TRACKING_Z = 2.5
 """Metres of vertical tracking error per m/s of vertical velocity change (2.2 measured: the
 altitude loop overshoots a climb)."""
+TRACKING_RAMP = 1.0
+"""Seconds over which the tracking error grows to its bound (linearly from 0: the prediction
+starts at the measured state; checked against vehicle_sim at every sample)."""
 TRACKING_FLOOR = 0.1
 """Metres of tracking error of a vehicle told to keep its velocity (noise, rounding)."""
 SUBSAMPLES = 4
@@ -266,9 +269,10 @@ class SafetyGate:
         ages = np.zeros(n) if snap.fix_ages is None else np.nan_to_num(np.asarray(snap.fix_ages, float), posinf=1e3)
         ages = np.tile(np.clip(ages, 0.0, None), H * L)
         r = self.response
-        r_xy = (TRACKING_FLOOR + TRACKING_XY * dxy + r.accel_xy * ages ** 2).reshape(H, L, n)
-        r_z = (TRACKING_FLOOR + TRACKING_Z * dz + r.accel_z * ages ** 2).reshape(H, L, n)
-        return [_Paths(X[:, h], r_xy[h], r_z[h], pred.step) for h in range(H)]
+        base_xy = (TRACKING_FLOOR + r.accel_xy * ages ** 2).reshape(H, L, n)
+        base_z = (TRACKING_FLOOR + r.accel_z * ages ** 2).reshape(H, L, n)
+        track_xy, track_z = (TRACKING_XY * dxy).reshape(H, L, n), (TRACKING_Z * dz).reshape(H, L, n)
+        return [_Paths(X[:, h], base_xy[h], base_z[h], track_xy[h], track_z[h], pred.step) for h in range(H)]
 
     def _check(self, paths: "_Paths", level: np.ndarray, floors: dict | None) -> tuple:
         """(failing pairs, worst-case least distance, its pair, obstacle clearance, per-pair least)
@@ -276,12 +280,12 @@ class SafetyGate:
         a vehicle ``(v, v)`` inside a keep-out by more than braking leaves it."""
         n = level.shape[0]
         idx = np.arange(n)
-        X = paths.X[:, level, idx]                                    # (S, N, 3)
-        rxy, rz = paths.r_xy[level, idx], paths.r_z[level, idx]
-        X = _subsample(X, SUBSAMPLES)
+        X = _subsample(paths.X[:, level, idx], SUBSAMPLES)             # (S, N, 3)
         half_gap = 0.5 * np.linalg.norm(np.diff(X, axis=0), axis=2).max(axis=0) if X.shape[0] > 1 else np.zeros(n)
-        rxy = rxy + half_gap
-        reach = np.linalg.norm(X - X[:1], axis=2).max(axis=0) + np.hypot(rxy, rz)
+        ramp = tracking_ramp(np.arange(X.shape[0]) * (paths.step / SUBSAMPLES))[:, None]
+        rxy = paths.base_xy[level, idx] + half_gap + ramp * paths.track_xy[level, idx]   # (S, N)
+        rz = paths.base_z[level, idx] + ramp * paths.track_z[level, idx]
+        reach = np.linalg.norm(X - X[:1], axis=2).max(axis=0) + np.hypot(rxy, rz).max(axis=0)
         bad: set = set()
         least, pair = math.inf, None
         per_pair: dict = {}
@@ -289,8 +293,8 @@ class SafetyGate:
             I, J = _candidate_pairs(X[0], reach, self.d_safe)
             if I.size:
                 rel = X[:, I] - X[:, J]
-                gxy = np.hypot(rel[..., 0], rel[..., 1]) - rxy[I] - rxy[J]
-                gz = np.abs(rel[..., 2]) - rz[I] - rz[J]
+                gxy = np.hypot(rel[..., 0], rel[..., 1]) - rxy[:, I] - rxy[:, J]
+                gz = np.abs(rel[..., 2]) - rz[:, I] - rz[:, J]
                 worst = _signed_gap(gxy, gz).min(axis=0)             # (P,)
                 k = int(np.argmin(worst))
                 least, pair = float(worst[k]), (int(I[k]), int(J[k]))
@@ -305,7 +309,7 @@ class SafetyGate:
             centres = np.array([o.center for o in self.obstacles], dtype=float)
             limits = np.array([o.radius for o in self.obstacles], dtype=float) + 0.5 * self.d_safe
             rel = X[:, :, None, :] - centres                           # (S, N, K, 3)
-            d = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - rxy[:, None], np.abs(rel[..., 2]) - rz[:, None])
+            d = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - rxy[..., None], np.abs(rel[..., 2]) - rz[..., None])
             gap = (d.min(axis=0) - limits).min(axis=1)                # (N,)
             clearance = float(gap.min())
             for v in np.flatnonzero(gap < 0):
@@ -322,10 +326,18 @@ class SafetyGate:
 class _Paths:
     X: np.ndarray
     """(S, L, N, 3) predicted positions per option level."""
-    r_xy: np.ndarray
-    """(L, N) horizontal uncertainty."""
-    r_z: np.ndarray
+    base_xy: np.ndarray
+    """(L, N) horizontal uncertainty at the start (the fix's age)."""
+    base_z: np.ndarray
+    track_xy: np.ndarray
+    """(L, N) horizontal tracking uncertainty, reached :data:`TRACKING_RAMP` s into the path."""
+    track_z: np.ndarray
     step: float
+
+
+def tracking_ramp(t: np.ndarray) -> np.ndarray:
+    """The fraction of its tracking bound a copter's error may have reached ``t`` s into a path."""
+    return np.minimum(1.0, np.asarray(t, dtype=float) / TRACKING_RAMP)
 
 
 def _signed_gap(gxy: np.ndarray, gz: np.ndarray) -> np.ndarray:

@@ -196,6 +196,8 @@ class GroundStation:
         """The one safety gate; its copter model gets the vehicles' limits once they are read."""
         self._open_breaches: dict[tuple[int, int], dict] = {}
         self._unsafe_said = -math.inf
+        self._accel: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+        """Per system: (fix time, velocity, acceleration) of the last fix the gate saw."""
         self._held: set[int] = set()
         """Vehicles the gate braked since the fleet last made progress (a deadlock's suspects)."""
         self._last_stream: float | None = None
@@ -273,8 +275,11 @@ class GroundStation:
             self._stream_gap = max(now - self._last_stream, STREAM_GAP_DECAY * self._stream_gap)
         self._last_stream = now
         holds = (period, max(period, self._stream_gap) + period * self.options.missed_setpoints)
-        sent = self.guard(systems, np.stack([self._velocity[s] for s in systems]), holds).velocities
-        for s, v in zip(systems, sent):
+        vs = self.fleet.vehicles
+        known = [s for s in systems if vs[s].fix_time is not None and vs[s].velocity is not None]
+        sent = dict(zip(known, self.guard(known, np.stack([self._velocity[s] for s in known]), holds).velocities)) if known else {}
+        for s in systems:  # a vehicle not yet placed by any fix can only be told to stop
+            v = sent.get(s, np.zeros(3))
             if self.options.encoder == "attitude":
                 state = self.fleet.vehicles[s]
                 if state.yaw is None:  # a tilt at a guessed heading could go anywhere: send nothing
@@ -296,7 +301,24 @@ class GroundStation:
             velocities=np.stack([vs[s].velocity for s in systems]),
             commands=np.stack([self._sent.get(s, np.zeros(3)) for s in systems]),
             fix_ages=np.minimum(ages, 10.0),
+            accelerations=np.stack([self._acceleration(s) for s in systems]),
         )
+
+    def _acceleration(self, system: int) -> np.ndarray:
+        """A vehicle's acceleration from its last two fixes (the telemetry has none), within its
+        limits; zero until two fixes 0.05-0.5 s apart have come."""
+        v = self.fleet.vehicles[system]
+        seen = self._accel.get(system)
+        if v.fix_time is None or v.velocity is None:
+            return np.zeros(3)
+        if seen is None or seen[0] != v.fix_time:
+            a = seen[2] if seen is not None else np.zeros(3)
+            if seen is not None and 0.05 <= v.fix_time - seen[0] <= 0.5:
+                a = (v.velocity - seen[1]) / (v.fix_time - seen[0])
+                a[:2] *= min(1.0, self.limits.accel_xy / max(float(np.hypot(a[0], a[1])), 1e-12))
+                a[2] = float(np.clip(a[2], -self.limits.accel_z, self.limits.accel_z))
+            seen = self._accel[system] = (v.fix_time, v.velocity.copy(), a)
+        return seen[2]
 
     def guard(self, systems: list[int], proposal: np.ndarray, holds: tuple[float, ...]) -> GateDecision:
         """The one gate on ``proposal`` (N, 3) for ``systems``; lost and joining vehicles and the
