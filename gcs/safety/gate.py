@@ -36,7 +36,7 @@ vertical apart, since copters lag more in climb than in translation):
 * ``k · Δv · min(1, t / TRACKING_RAMP)`` for a velocity change ``Δv`` in the vehicle's schedule (from what it flies now to
   what it is told, and to rest): how far a copter strays from the shaped reference
   (``TRACKING_XY``, ``TRACKING_Z``, measured on ``vehicle_sim`` against random velocity steps,
-  the worst case with headroom; ``formation bench safety`` prints them again);
+  the worst case with headroom; ``tests/test_safety_gate.py`` checks them at every sample);
 * the spacing of the check's samples (relative speed times half a sample interval).
 
 A pair passes when the horizontal and vertical gaps, each reduced by both uncertainties, still
@@ -55,7 +55,7 @@ from scipy.spatial import cKDTree
 from .copter import CopterResponse, IdealResponse
 from .segments import ACCEPT_MARGIN, SafetyVerdict, check_plan, yield_scales
 
-__all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z", "tracking_ramp"]
+__all__ = ["FleetSnapshot", "GateDecision", "SafetyGate", "TRACKING_XY", "TRACKING_Z", "BRAKE", "planning_room", "tracking_ramp"]
 
 TRACKING_XY = 0.22
 """Metres of horizontal tracking error per m/s of horizontal velocity change (0.19 measured)."""
@@ -333,6 +333,12 @@ class _Paths:
     """(L, N) horizontal tracking uncertainty, reached :data:`TRACKING_RAMP` s into the path."""
     track_z: np.ndarray
     step: float
+
+
+def planning_room(speed: float) -> float:
+    """Metres of tracking uncertainty the gate keeps for one copter told ``speed`` m/s: what a
+    planner should add round a keep-out so that its paths are ones the gate lets fly."""
+    return TRACKING_FLOOR + TRACKING_XY * float(speed)
 
 
 def tracking_ramp(t: np.ndarray) -> np.ndarray:

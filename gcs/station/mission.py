@@ -12,7 +12,7 @@ the AHPSODE-RHC (:class:`gcs.rhc.RecedingHorizonController`), checks the planned
 against the copters' real dynamics with the one safety gate (:class:`gcs.safety.SafetyGate`) and
 sends what the gate lets through. Every setpoint streamed (10 Hz) passes the gate again on the
 latest telemetry (its fast layer): a pair whose predicted paths would come under D_safe is
-slowed, braked or sent apart before it happens. The flown separation is watched in the
+slowed or braked before it happens. The flown separation is watched in the
 telemetry as it arrives; each breach episode is reported once and fails the run.
 """
 
@@ -29,7 +29,7 @@ from threadpoolctl import threadpool_limits
 from gcs.assignment import assign_targets
 from gcs.rhc import Obstacle, RecedingHorizonController, RHCConfig
 from gcs.safety import FleetSnapshot, GateDecision, SafetyGate
-from gcs.safety.gate import TRACKING_FLOOR, TRACKING_XY
+from gcs.safety.gate import BRAKE, planning_room
 from gcs.scenario import Scenario
 from mavlink_bridge import commands
 from mavlink_bridge.dialect import GUIDED, LAND, MAV
@@ -144,7 +144,7 @@ class FlightOutcome:
     gate_interventions: int = 0
     """Setpoint sets (horizon plans and 10 Hz streams) the gate changed before they were sent."""
     gate_unsafe: int = 0
-    """Sets for which even the gate's best (brake, evade) was predicted under D_safe."""
+    """Sets predicted under D_safe even at the gate's best (the pairs involved braked)."""
     deadlocks: list[str] = field(default_factory=list)
     """What the station did about each deadlock it detected."""
     breach_episodes: list[dict] = field(default_factory=list)
@@ -333,7 +333,7 @@ class GroundStation:
         decision = gate.filter(self.snapshot(systems, now), proposal, holds)
         if decision.intervened:
             self.outcome.gate_interventions += 1
-            self._held.update(systems[i] for i in np.flatnonzero(decision.levels >= 2))
+            self._held.update(systems[i] for i in np.flatnonzero(decision.levels >= BRAKE))
         if not decision.ok:
             self.outcome.gate_unsafe += 1
             if now - self._unsafe_said >= 1.0:
@@ -740,7 +740,7 @@ class GroundStation:
                                f"{ages[stale].max():.2f} s old: told to stop and kept clear of")
                 # The planner sees each keep-out wider by the room the gate keeps for a copter's
                 # tracking at full speed, so that it routes where the gate lets it fly.
-                room = TRACKING_FLOOR + TRACKING_XY * self.limits.speed_xy
+                room = planning_room(self.limits.speed_xy)
                 ctl.obstacles = tuple(Obstacle(o.center, o.radius + room) for o in obstacles)
                 x_plan = self._positions(systems, now + solve_est)
                 # Nothing goes out while the plan is made: send just before, so the gap in each
@@ -762,7 +762,7 @@ class GroundStation:
                     self.event(f"{phase}: the optimizer's plan was refused ({plan.proposed.describe()}); "
                                f"flying its safe fallback ({plan.fallback})")
                 if decision.intervened:
-                    held_back = held_back or bool(np.any(decision.levels >= 2))
+                    held_back = held_back or bool(np.any(decision.levels >= BRAKE))
                     if k - last_gate_note >= 5:
                         last_gate_note = k
                         self.event(f"{phase}: safety gate {decision.describe(systems)}")
