@@ -112,12 +112,13 @@ class CopterResponse:
         jxy, jz, axy, az = self.jerk_xy * dt, self.jerk_z * dt, self.accel_xy, self.accel_z
         knee_xy, knee_z = self.jerk_xy / (kxy * kxy), self.jerk_z / (kz * kz)
         xs, vs = [x], [v]
-        zero = np.zeros_like(x)
+        choices = np.stack(targets + [np.zeros_like(x)])
+        ends = np.array(ends).reshape(len(ends), -1) if ends else np.zeros((0, x.shape[0]))
+        rows = np.arange(x.shape[0])
         for s in range(int(math.ceil(self.max_time / dt))):
             t = s * dt
-            target = zero
-            for end, tg in zip(reversed(ends), reversed(targets)):  # the segment each row is in
-                target = np.where((t < end - 1e-12)[:, None], tg, target)
+            segment = (t >= ends - 1e-12).sum(axis=0)  # the segment each row is in (len: braking)
+            target = choices[segment, rows]
             ex, ey, ez = (target - v).T
             # horizontal: sqrt rule on the error's length, at most accel, reached at most at jerk
             e = np.sqrt(ex * ex + ey * ey)
@@ -130,7 +131,9 @@ class CopterResponse:
             mz = np.abs(ez)
             wz = np.where(mz > knee_z, np.sqrt(2.0 * self.jerk_z * np.maximum(mz - 0.5 * knee_z, 0.0)), kz * mz)
             wz = np.copysign(np.minimum(np.minimum(wz, mz / dt), az), ez)
-            a = np.column_stack([a[:, 0] + f * dax, a[:, 1] + f * day, a[:, 2] + np.clip(wz - a[:, 2], -jz, jz)])
+            a[:, 0] += f * dax
+            a[:, 1] += f * day
+            a[:, 2] += np.clip(wz - a[:, 2], -jz, jz)
             v = v + a * dt
             x = x + v * dt
             xs.append(x)

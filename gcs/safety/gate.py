@@ -218,18 +218,16 @@ class SafetyGate:
         rank = np.empty(n, dtype=int)
         rank[np.asarray(self.priority if self.priority is not None else range(n), dtype=int)] = np.arange(n)
         options = np.stack([proposal, 0.5 * proposal, np.zeros_like(proposal)])  # by level
-        paths = self._paths(snap, options, holds)
+        tables = [self._table(p) for p in self._paths(snap, options, holds)]
         # The floor of each pair: D_safe, or, where even both braking cannot keep it (the pair is
         # already too close for its speed), what braking keeps; nothing may do worse than that.
         level = np.zeros(n, dtype=int)
-        first = [self._check(p, level, None) for p in paths]
-        if not any(r[0] for r in first):  # the proposal passes as it is (the usual case)
-            return self._decision(proposal, level, first, True)
-        cause = min(set().union(*(r[0] for r in first)))
-        braking = np.full(n, BRAKE)
-        floors = [self._check(p, braking, None)[4] for p in paths]
+        bad = set().union(*(t.failing(level, False) for t in tables))
+        if not bad:  # the proposal passes as it is (the usual case)
+            return self._decision(proposal, level, tables, True)
+        cause = min(bad)
         for _ in range(2 * n + 1):
-            bad = set().union(*(self._check(p, level, f)[0] for p, f in zip(paths, floors)))
+            bad = set().union(*(t.failing(level, True) for t in tables))
             if not bad:
                 break
             for i, j in sorted(bad):
@@ -239,14 +237,13 @@ class SafetyGate:
                 elif level[other] < BRAKE:
                     level[other] += 1
         sent = options[level, np.arange(n)]
-        return self._decision(sent, level, [self._check(p, level, None) for p in paths], False, cause)
+        return self._decision(sent, level, tables, False, cause)
 
-    def _decision(self, sent: np.ndarray, level: np.ndarray, result: list, proposed_ok: bool,
+    def _decision(self, sent: np.ndarray, level: np.ndarray, tables: list["_Table"], proposed_ok: bool,
                   cause: tuple[int, int] | None = None) -> GateDecision:
-        least = min(r[1] for r in result)
-        pair = min(result, key=lambda r: r[1])[2]
-        clearance = min(r[3] for r in result)
-        ok = not any(r[0] for r in result)
+        least, pair = min((t.least(level) for t in tables), key=lambda r: r[0])
+        clearance = min(t.clearance(level) for t in tables)
+        ok = not any(t.failing(level, False) for t in tables)
         return GateDecision(sent, ok, least, pair, level, self.d_safe, proposed_ok, clearance, cause)
 
     def _paths(self, snap: FleetSnapshot, options: np.ndarray, holds: tuple[float, ...]) -> list["_Paths"]:
@@ -274,58 +271,75 @@ class SafetyGate:
         track_xy, track_z = (TRACKING_XY * dxy).reshape(H, L, n), (TRACKING_Z * dz).reshape(H, L, n)
         return [_Paths(X[:, h], base_xy[h], base_z[h], track_xy[h], track_z[h], pred.step) for h in range(H)]
 
-    def _check(self, paths: "_Paths", level: np.ndarray, floors: dict | None) -> tuple:
-        """(failing pairs, worst-case least distance, its pair, obstacle clearance, per-pair least)
-        for ``level``; a pair fails under ``min(d_safe, floors[pair])`` (``floors`` None: d_safe),
-        a vehicle ``(v, v)`` inside a keep-out by more than braking leaves it."""
-        n = level.shape[0]
-        idx = np.arange(n)
-        X = _subsample(paths.X[:, level, idx], SUBSAMPLES)             # (S, N, 3)
-        half_gap = 0.5 * np.linalg.norm(np.diff(X, axis=0), axis=2).max(axis=0) if X.shape[0] > 1 else np.zeros(n)
-        ramp = tracking_ramp(np.arange(X.shape[0]) * (paths.step / SUBSAMPLES))[:, None]
-        rxy = paths.base_xy[level, idx] + half_gap + ramp * paths.track_xy[level, idx]   # (S, N)
-        rz = paths.base_z[level, idx] + ramp * paths.track_z[level, idx]
-        reach = np.linalg.norm(X - X[:1], axis=2).max(axis=0) + np.hypot(rxy, rz).max(axis=0)
-        bad: set = set()
-        least, pair = math.inf, None
-        per_pair: dict = {}
+    def _table(self, paths: "_Paths") -> "_Table":
+        """Every pair's worst-case least distance under every pair of levels, and every vehicle's
+        obstacle clearance under every level, for one hold. Pairs that a cheap bound shows to
+        keep D_safe whatever the levels are not computed further (their bound is kept)."""
+        C, L, n = paths.X.shape[:3]
+        S = (C - 1) * SUBSAMPLES + 1 if C > 1 else C                                      # fine samples
+        # Each fine step is a quarter of a coarse one (linear in between), so the coarse samples
+        # give the fine half gap and how far a path gets from its start (a segment's farthest point
+        # is an end).
+        steps = np.linalg.norm(np.diff(paths.X, axis=0), axis=3) if C > 1 else np.zeros((1, L, n))  # (C-1, L, N)
+        half_gap = 0.5 * steps.max(axis=0) / (SUBSAMPLES if C > 1 else 1)                # (L, N)
+        ramp = tracking_ramp(np.arange(S) * (paths.step / SUBSAMPLES))[:, None, None]
+        rxy = paths.base_xy + half_gap + ramp * paths.track_xy                           # (S, L, N)
+        rz = paths.base_z + ramp * paths.track_z
+        table = _Table(self.d_safe, n)
         if n > 1 and self.d_safe > 0:
-            I, J = _candidate_pairs(X[0], reach, self.d_safe)
+            travel = np.linalg.norm(paths.X - paths.X[:1], axis=3).max(axis=0)           # (L, N)
+            reach = (travel + np.hypot(rxy, rz).max(axis=0)).max(axis=0)
+            I, J = _candidate_pairs(paths.X[0, FULL], reach, self.d_safe)
+            # The screen, a lower bound of every distance the fine check can find: a fine sample is
+            # within half a step of the nearest coarse one (for both vehicles of a pair at once),
+            # and no uncertainty there exceeds the one half a step later (it grows with time).
+            near_step = 0.5 * np.maximum(np.concatenate([steps[:1], steps]), np.concatenate([steps, steps[-1:]]))[:C]
+            at = np.minimum(np.arange(C) * SUBSAMPLES + SUBSAMPLES // 2, S - 1)
+            Rxy, Rz = rxy[at], rz[at]                                                    # (C, L, N)
+            # First over all levels at once: the coarse samples of level FULL, each vehicle
+            # widened by how far any level is from them.
+            Xc = paths.X[:, FULL]                                                        # (C, N, 3)
+            slack = (np.linalg.norm(paths.X - Xc[:, None], axis=3) + near_step).max(axis=1)   # (C, N)
+            rel = Xc[:, I] - Xc[:, J]
+            wide = slack[:, I] + slack[:, J]
+            bound = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - Rxy.max(axis=1)[:, I] - Rxy.max(axis=1)[:, J] - wide,
+                                np.abs(rel[..., 2]) - Rz.max(axis=1)[:, I] - Rz.max(axis=1)[:, J] - wide).min(axis=0)
+            near = bound < self.d_safe
+            if np.any(~near):
+                k = int(np.argmin(np.where(near, np.inf, bound)))
+                table.bound = (float(bound[k]), (int(I[k]), int(J[k])))
+            I, J = I[near], J[near]
             if I.size:
-                rel = X[:, I] - X[:, J]
-                gxy = np.hypot(rel[..., 0], rel[..., 1]) - rxy[:, I] - rxy[:, J]
-                gz = np.abs(rel[..., 2]) - rz[:, I] - rz[:, J]
-                worst = _signed_gap(gxy, gz).min(axis=0)             # (P,)
-                k = int(np.argmin(worst))
-                least, pair = float(worst[k]), (int(I[k]), int(J[k]))
-                keys = list(zip(I.tolist(), J.tolist()))
-                per_pair = dict(zip(keys, worst.tolist()))
-                for key, w in per_pair.items():
-                    floor = self.d_safe if floors is None else min(self.d_safe, floors.get(key, self.d_safe))
-                    if w < floor - 1e-9:
-                        bad.add(key)
-        clearance = math.inf
+                # The same bound for each pair of levels, then the exact worst case over the fine
+                # samples where the bound is under D_safe.
+                rel = paths.X[:, :, None, I] - paths.X[:, None, :, J]                    # (C, L, L, P, 3)
+                wide = near_step[:, :, None, I] + near_step[:, None, :, J]
+                gaps = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - Rxy[:, :, None, I] - Rxy[:, None, :, J] - wide,
+                                   np.abs(rel[..., 2]) - Rz[:, :, None, I] - Rz[:, None, :, J] - wide).min(axis=0)
+                li, lj, k = np.nonzero(gaps < self.d_safe)
+                if k.size:
+                    i, j = I[k], J[k]
+                    Xt = np.moveaxis(paths.X, 0, 2)                                      # (L, N, C, 3)
+                    rel = _subsample(np.moveaxis(Xt[li, i] - Xt[lj, j], 1, 0), SUBSAMPLES)  # (S, Q, 3)
+                    rt, zt = np.moveaxis(rxy, 0, 2), np.moveaxis(rz, 0, 2)               # (L, N, S)
+                    gxy = np.hypot(rel[..., 0], rel[..., 1]) - (rt[li, i] + rt[lj, j]).T
+                    gz = np.abs(rel[..., 2]) - (zt[li, i] + zt[lj, j]).T
+                    gaps[li, lj, k] = _signed_gap(gxy, gz).min(axis=0)
+                table.I, table.J, table.gaps = I, J, gaps                                # (L, L, P)
         if self.obstacles:
+            Xf = _subsample(paths.X.reshape(C, L * n, 3), SUBSAMPLES).reshape(-1, L, n, 3)  # (S, L, N, 3)
             centres = np.array([o.center for o in self.obstacles], dtype=float)
             limits = np.array([o.radius for o in self.obstacles], dtype=float) + 0.5 * self.d_safe
-            rel = X[:, :, None, :] - centres                           # (S, N, K, 3)
+            rel = Xf[..., None, :] - centres                                             # (S, L, N, K, 3)
             d = _signed_gap(np.hypot(rel[..., 0], rel[..., 1]) - rxy[..., None], np.abs(rel[..., 2]) - rz[..., None])
-            gap = (d.min(axis=0) - limits).min(axis=1)                # (N,)
-            clearance = float(gap.min())
-            for v in np.flatnonzero(gap < 0):
-                floor = 0.0 if floors is None else min(0.0, floors.get((int(v), int(v)), 0.0))
-                if gap[v] < floor - 1e-9:
-                    bad.add((int(v), int(v)))
-                per_pair[(int(v), int(v))] = float(gap[v])
-            if floors is None:
-                per_pair.update({(int(v), int(v)): float(gap[v]) for v in range(n)})
-        return bad, least, pair, clearance, per_pair
+            table.obstacle = (d.min(axis=0) - limits).min(axis=-1)                      # (L, N)
+        return table
 
 
 @dataclass(frozen=True)
 class _Paths:
     X: np.ndarray
-    """(S, L, N, 3) predicted positions per option level."""
+    """(C, L, N, 3) predicted positions per option level, every ``step`` seconds."""
     base_xy: np.ndarray
     """(L, N) horizontal uncertainty at the start (the fix's age)."""
     base_z: np.ndarray
@@ -333,6 +347,52 @@ class _Paths:
     """(L, N) horizontal tracking uncertainty, reached :data:`TRACKING_RAMP` s into the path."""
     track_z: np.ndarray
     step: float
+
+
+class _Table:
+    """One hold's verdicts under any choice of levels (see :meth:`SafetyGate._table`): a pair
+    fails under ``min(d_safe, what both braking keeps)`` (``floors``) or ``d_safe``; a vehicle
+    ``(v, v)`` inside a keep-out by more than braking leaves it."""
+
+    def __init__(self, d_safe: float, n: int) -> None:
+        self.d_safe, self.n = d_safe, n
+        self.I = self.J = np.zeros(0, dtype=int)
+        self.gaps = np.zeros((3, 3, 0))
+        """(L, L, P): pair p's worst-case least distance with I[p] at the first level, J[p] at the
+        second (exact where under d_safe; where not, a lower bound of it that is at least d_safe)."""
+        self.bound: tuple[float, tuple[int, int]] | None = None
+        """The least lower bound of the pairs screened out (all at least d_safe) and its pair."""
+        self.obstacle: np.ndarray | None = None
+        """(L, N): each vehicle's least clearance of every keep-out, per level."""
+
+    def _pair_gaps(self, level: np.ndarray) -> np.ndarray:
+        return self.gaps[level[self.I], level[self.J], np.arange(self.I.size)]
+
+    def failing(self, level: np.ndarray, floors: bool) -> set[tuple[int, int]]:
+        """The pairs (and ``(v, v)`` for keep-outs) that fail with ``level``; ``floors``: each
+        limit lowered to what braking both (braking the vehicle) keeps."""
+        g = self._pair_gaps(level)
+        limit = np.minimum(self.d_safe, self.gaps[BRAKE, BRAKE]) if floors else self.d_safe
+        bad = {(int(i), int(j)) for i, j in zip(self.I[g < limit - 1e-9], self.J[g < limit - 1e-9])}
+        if self.obstacle is not None:
+            o = self.obstacle[level, np.arange(self.n)]
+            floor = np.minimum(0.0, self.obstacle[BRAKE]) if floors else 0.0
+            bad |= {(int(v), int(v)) for v in np.flatnonzero(o < floor - 1e-9)}
+        return bad
+
+    def least(self, level: np.ndarray) -> tuple[float, tuple[int, int] | None]:
+        """The worst-case least distance with ``level`` and its pair (a screened-out pair's bound
+        where that is lower: then at least d_safe); ``(inf, None)``: no pair within reach."""
+        best: tuple[float, tuple[int, int] | None] = (math.inf, None) if self.bound is None else self.bound
+        if self.I.size:
+            g = self._pair_gaps(level)
+            k = int(np.argmin(g))
+            if g[k] < best[0]:
+                best = (float(g[k]), (int(self.I[k]), int(self.J[k])))
+        return best
+
+    def clearance(self, level: np.ndarray) -> float:
+        return math.inf if self.obstacle is None else float(self.obstacle[level, np.arange(self.n)].min())
 
 
 def planning_room(speed: float) -> float:
