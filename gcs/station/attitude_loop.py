@@ -29,6 +29,10 @@ class AttitudeLoop:
     """m/s: WPNAV_SPEED_UP default, the climb rate at thrust 1."""
     speed_down: float = 1.5
     """m/s: WPNAV_SPEED_DN default, the descent rate at thrust 0."""
+    max_accel: float | None = None
+    """m/s^2: the horizontal acceleration asked for at most, below the tilt limit's. The ground
+    station sets the fleet's WPNAV_ACCEL, the limit the safety gate predicts the copters with,
+    so that a copter flown by attitude accelerates and brakes no harder than predicted."""
 
     def command(self, v_plan: np.ndarray, v_measured: np.ndarray | None, yaw: float) -> tuple[float, float, float, float]:
         """(roll, pitch, yaw, thrust-as-climb-rate) that drive ``v_measured`` towards ``v_plan``."""
@@ -36,6 +40,8 @@ class AttitudeLoop:
         v_meas = np.zeros(3) if v_measured is None else np.asarray(v_measured, dtype=float)
         a_east, a_north = self.gain * (v_plan[:2] - v_meas[:2])
         a_max = GRAVITY * math.tan(self.max_tilt)
+        if self.max_accel is not None:
+            a_max = min(a_max, self.max_accel)
         norm = math.hypot(a_east, a_north)
         if norm > a_max:
             a_east, a_north = a_east * a_max / norm, a_north * a_max / norm

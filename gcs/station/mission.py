@@ -501,6 +501,7 @@ class GroundStation:
                     limits = limits.with_parameter(name, value)
         self.limits = limits
         self.gate.response = limits
+        self._attitude = replace(self._attitude, max_accel=limits.accel_xy)
         silent = [v.system for v in vehicles if not all(n in v.params for n in PARAMETERS)]
         note = f" (ArduPilot defaults for vehicles {_ids(silent)}, which did not answer)" if silent else ""
         self.event(f"vehicle limits: {limits.speed_xy:g} m/s horizontal, {limits.speed_up:g} up, "
