@@ -32,6 +32,7 @@ and the report is written whatever ended the run (an interrupt, a failure, an in
 from __future__ import annotations
 
 import errno
+import math
 import os
 import signal
 import socket
@@ -154,6 +155,19 @@ def _options(speedup: float, encoder: str, land: bool, tolerance: Optional[float
 def _check_arm_delay(arm_delay: Optional[float]) -> None:
     if arm_delay is not None and not arm_delay >= 0:
         raise UserError(f"--arm-delay must be a non-negative number of seconds, got {arm_delay:g}")
+
+
+def _weather(wind: str, noise: float) -> list[str]:
+    """vehicle_sim's --wind/--noise arguments for ``formation run``/``sim`` (UserError on bad input)."""
+    try:
+        w = [float(t) for t in wind.split(",")]
+    except ValueError:
+        w = []
+    if len(w) != 3 or not all(math.isfinite(v) for v in w):
+        raise UserError(f"--wind must be N,E,D in m/s (three numbers), got {wind!r}")
+    if not (math.isfinite(noise) and noise >= 0):
+        raise UserError(f"--noise must be a number of metres >= 0, got {noise}")
+    return ["--wind", ",".join(repr(v) for v in w), "--noise", repr(float(noise))]
 
 
 def _check_on_interrupt(on_interrupt: str) -> str:
@@ -465,6 +479,8 @@ def run(
     downlink: Optional[str] = typer.Option(None, "--downlink", help="Vehicles → station only, e.g. loss=0.1,duplicate=0.05."),
     link_seed: Optional[int] = typer.Option(None, "--link-seed", show_default="the scenario's seed", help="Seed of the lossy link's draws."),
     on_interrupt: str = typer.Option("hold", "--on-interrupt", help="On Ctrl-C or SIGTERM: hold (zero velocity, then silence: they hover) or land every vehicle; the report is written either way."),
+    wind: str = typer.Option("0,0,0", "--wind", help="Simulated wind N,E,D in m/s (the air's velocity), with seeded gusts of 15 % of it."),
+    noise: float = typer.Option(0.0, "--noise", help="Simulated position-estimate error, metres one sigma (a GPS-like wander)."),
 ) -> None:
     """Fly SCENARIO with simulated vehicles over MAVLink: the main job (default: the paper's 9-UAV case).
     With any --loss/--delay/--jitter/--duplicate/--reorder/--uplink/--downlink, a lossy link
@@ -476,6 +492,7 @@ def run(
     sc = load_scenario(scenario)
     on_interrupt = _check_on_interrupt(on_interrupt)
     _check_arm_delay(arm_delay)
+    weather = _weather(wind, noise)
     options = _options(speedup, encoder, land, tolerance, max_horizons, 120.0, False)
     link_settings = _link_settings(loss, delay, jitter, duplicate, reorder, uplink, downlink)
     if port is not None and not 0 <= port <= 65535:
@@ -488,6 +505,8 @@ def run(
     vehicles = None
     context = {"scenario": sc.name, "command": "run", "vehicles": "simulated (vehicle_sim)",
                "signing": "required" if signing else "off"}
+    if weather != _weather("0,0,0", 0.0):
+        context["weather"] = f"wind {wind} m/s (N,E,D), position noise {noise:g} m"
     started = {}
 
     def start_vehicles(link) -> None:  # the link is open: the vehicles (or the lossy link) send to its port
@@ -499,7 +518,7 @@ def run(
                               seed=sc.seed if link_seed is None else link_seed, time_scale=speedup)
             vehicles_port = relay.start()
         vehicles = SimulatedVehicles(homes_under_starts(sc), vehicles_port, folder, speedup=speedup,
-                                     arm_delay=arm_delay, seed=sc.seed, signing=signing)
+                                     arm_delay=arm_delay, seed=sc.seed, signing=signing, extra=weather)
         vehicles.start()
         started["t"] = time.monotonic()
 
@@ -580,6 +599,8 @@ def sim(
     speedup: float = typer.Option(1.0, "--speedup", help="Simulated seconds per wall-clock second."),
     arm_delay: Optional[float] = typer.Option(None, "--arm-delay", help="Seconds after boot before they can arm."),
     seed: int = typer.Option(0, "--seed", help="Seed of wind gusts and sensor noise."),
+    wind: str = typer.Option("0,0,0", "--wind", help="Simulated wind N,E,D in m/s (the air's velocity), with seeded gusts of 15 % of it."),
+    noise: float = typer.Option(0.0, "--noise", help="Simulated position-estimate error, metres one sigma (a GPS-like wander)."),
     signing_key_file: Optional[Path] = typer.Option(None, "--signing-key-file", show_default="$FORMATION_SIGNING_KEY if set", help="MAVLink 2 signing key file (mode 600): the vehicles sign and refuse unsigned input."),
 ) -> None:
     """The simulated vehicles alone (ports and ids printed); Ctrl-C stops them."""
@@ -590,7 +611,8 @@ def sim(
     _check_arm_delay(arm_delay)
     if seed < 0:
         raise UserError(f"--seed must be non-negative, got {seed}")
-    args = [sys.executable, "-m", "vehicle_sim", "--out", out, "--speedup", repr(speedup), "--seed", str(seed)]
+    args = [sys.executable, "-m", "vehicle_sim", "--out", out, "--speedup", repr(speedup), "--seed", str(seed),
+            *_weather(wind, noise)]
     if _signing(signing_key_file) is not None:  # the path (or the inherited environment), never the key
         args += (["--signing-key-file", str(signing_key_file)] if signing_key_file is not None else []) + ["--require-signing"]
     if arm_delay is not None:
