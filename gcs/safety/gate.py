@@ -11,7 +11,7 @@ and followed by braking to rest (what every copter does if no further setpoint c
 the gate itself sends next if nothing better passes), the *predicted* paths of every pair keep
 at least ``d_safe`` apart with each vehicle anywhere inside its uncertainty, and every vehicle
 stays out of every obstacle's keep-out. When a set fails, the vehicle of a failing pair that is
-later in the priority order is slowed (half its proposed velocity), then braked (told zero); its
+later in the priority order is slowed (to half, then a quarter of its proposed velocity), then braked (told zero); its
 partner follows the same steps once the first is braked. This stops: every step changes one level
 of one vehicle, and every vehicle braked passes by definition, since a pair already too close
 for its speed (even both braking it comes under D_safe, as predicted) is held to what braking
@@ -70,8 +70,11 @@ TRACKING_FLOOR = 0.1
 SUBSAMPLES = 4
 """Checked points between two predicted samples (linear in between)."""
 
-FULL, SLOW, BRAKE = 0, 1, 2
-LEVEL_NAMES = ("as proposed", "slowed", "braked")
+LEVEL_FACTORS = (1.0, 0.5, 0.25, 0.0)
+"""The fraction of its proposed velocity a vehicle is sent at each level: as proposed, slowed
+twice (halved, quartered: a dense fleet still creeps where half speed is too fast), braked."""
+FULL, SLOW, BRAKE = 0, 1, len(LEVEL_FACTORS) - 1
+LEVEL_NAMES = ("as proposed",) + ("slowed",) * (BRAKE - 1) + ("braked",)
 
 
 @dataclass(frozen=True)
@@ -108,7 +111,8 @@ class GateDecision:
     negative: the uncertainties overlap by that much)."""
     pair: tuple[int, int] | None
     levels: np.ndarray
-    """(N,) per vehicle: 0 as proposed, 1 slowed, 2 braked (see ``LEVEL_NAMES``)."""
+    """(N,) per vehicle: the index in ``LEVEL_FACTORS`` of what it is sent (0 as proposed,
+    ``BRAKE`` braked)."""
     d_safe: float
     proposed_ok: bool
     """The proposal itself passed."""
@@ -128,10 +132,10 @@ class GateDecision:
         """One line: what the gate changed and the predicted least separation."""
         label = (lambda i: str(names[i])) if names is not None else (lambda i: str(i + 1))
         parts = []
-        for level in (SLOW, BRAKE):
-            who = [label(i) for i in np.flatnonzero(self.levels == level)]
+        for name, which in (("slowed", (self.levels > FULL) & (self.levels < BRAKE)), ("braked", self.levels == BRAKE)):
+            who = [label(i) for i in np.flatnonzero(which)]
             if who:
-                parts.append(f"{LEVEL_NAMES[level]} {', '.join(who)}")
+                parts.append(f"{name} {', '.join(who)}")
         what = "; ".join(parts) if parts else "passed as proposed"
         if self.cause is not None:
             i, j = self.cause
@@ -217,7 +221,7 @@ class SafetyGate:
         n = proposal.shape[0]
         rank = np.empty(n, dtype=int)
         rank[np.asarray(self.priority if self.priority is not None else range(n), dtype=int)] = np.arange(n)
-        options = np.stack([proposal, 0.5 * proposal, np.zeros_like(proposal)])  # by level
+        options = np.stack([f * proposal if f else np.zeros_like(proposal) for f in LEVEL_FACTORS])  # by level
         tables = [self._table(p) for p in self._paths(snap, options, holds)]
         # The floor of each pair: D_safe, or, where even both braking cannot keep it (the pair is
         # already too close for its speed), what braking keeps; nothing may do worse than that.
@@ -226,7 +230,7 @@ class SafetyGate:
         if not bad:  # the proposal passes as it is (the usual case)
             return self._decision(proposal, level, tables, True)
         cause = min(bad)
-        for _ in range(2 * n + 1):
+        for _ in range(BRAKE * n + 1):
             bad = set().union(*(t.failing(level, True) for t in tables))
             if not bad:
                 break
@@ -357,7 +361,7 @@ class _Table:
     def __init__(self, d_safe: float, n: int) -> None:
         self.d_safe, self.n = d_safe, n
         self.I = self.J = np.zeros(0, dtype=int)
-        self.gaps = np.zeros((3, 3, 0))
+        self.gaps = np.zeros((BRAKE + 1, BRAKE + 1, 0))
         """(L, L, P): pair p's worst-case least distance with I[p] at the first level, J[p] at the
         second (exact where under d_safe; where not, a lower bound of it that is at least d_safe)."""
         self.bound: tuple[float, tuple[int, int]] | None = None
