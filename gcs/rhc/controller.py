@@ -399,8 +399,11 @@ def plan_horizon(
     obstacles: Sequence[Obstacle] = (),
     model: VehicleModel | None = None,
     gate: SafetyGate | None = None,
+    relative: bool = True,
 ) -> HorizonPlan:
     """One RHC step (Fig. 9): optimise the ``p`` next inputs of every vehicle from ``positions``.
+    ``relative``: followers track their offsets from the leader (eq. (16)); False: every
+    vehicle its own target.
 
     ``previous`` is the last plan's ``(p, N, d)`` inputs, shifted by ``config.m`` for the warm
     start. Returns the full plan, checked (module docstring, "Safety"); apply its first
@@ -416,6 +419,7 @@ def plan_horizon(
         horizon=T, p=p, Q=config.Q, penalty_weight=config.penalty_weight,
         d_safe=config.d_safe, d_com=config.d_com, collisions=config.collisions,
         obstacles=obstacles, state_bounds=config.state_bounds, pair_search=config.pair_search,
+        relative=relative,
     )
     box = model.bounds()
     bounds = np.tile(box, (p * n, 1))
@@ -491,6 +495,9 @@ class RecedingHorizonController:
         self.previous: np.ndarray | None = None
         self.gate = ideal_gate(self.config, self.obstacles)
         """The one safety gate, on the paper's model (a ground station gates again on the copters')."""
+        self.relative = True
+        """Followers track their offsets from the leader (eq. (16), the paper's); False: every
+        vehicle its own target (a ground station's way out when the leader is held back)."""
 
     def plan(self, positions: np.ndarray) -> HorizonPlan:
         """Plan the horizon from the measured ``positions`` (N, 3), warm-started by the last plan."""
@@ -498,6 +505,7 @@ class RecedingHorizonController:
         plan = plan_horizon(
             positions, self.targets, self.leader, self.config, self.rng,
             previous=self.previous, obstacles=self.obstacles, model=self.model, gate=self.gate,
+            relative=self.relative,
         )
         self.previous = plan.inputs
         return plan

@@ -421,6 +421,7 @@ class HorizonCost:
         obstacles: Sequence[Obstacle] = (),
         state_bounds: np.ndarray | None = None,
         pair_search: str = "tree",
+        relative: bool = True,
     ) -> None:
         if pair_search not in PAIR_SEARCHES:
             raise UserError(f"pair_search must be one of {', '.join(PAIR_SEARCHES)}, got {pair_search!r}")
@@ -437,8 +438,10 @@ class HorizonCost:
         self.Q = np.asarray(Q, dtype=float).reshape(3)
         self.weight = float(penalty_weight)
         self.d_safe, self.d_com = float(d_safe), float(d_com)
-        # Leader–follower reference (Fig. 9): the leader's row is absolute, the others relative.
-        self.follower = np.ones(n)
+        # Leader–follower reference (Fig. 9): the leader's row is absolute, the others relative
+        # (``relative``; else every row absolute: each vehicle tracks its own target).
+        self.relative = bool(relative)
+        self.follower = np.ones(n) if self.relative else np.zeros(n)
         self.follower[self.leader] = 0.0
         self.ref = tg - self.follower[:, None] * tg[self.leader]
         reach = self.model.max_speed * self.T * self.p
@@ -521,8 +524,11 @@ class HorizonCost:
         return self._penalty(*self._motion(np.asarray(X, dtype=float)))
 
     def _tracking(self, C: np.ndarray) -> np.ndarray:
-        e = C - C[:, self.leader, None]  # followers relative to the leader (eq. (16))
-        e[:, self.leader] = C[:, self.leader]  # the leader absolute
+        if self.relative:
+            e = C - C[:, self.leader, None]  # followers relative to the leader (eq. (16))
+            e[:, self.leader] = C[:, self.leader]  # the leader absolute
+        else:
+            e = C.copy()
         if self._track_scale is not None:
             e *= self._track_scale
         e += self._track_offset
