@@ -45,6 +45,10 @@ from .membership import Formation, LostVehicle
 from .vehicle_limits import PARAMETERS, VehicleLimits
 
 
+PROGRESS = 0.02
+"""A closed loop makes progress when its RMS error falls by this fraction (or by 5 % of the
+tolerance, at least 5 cm); ``deadlock_after`` seconds without it, with the gate holding
+vehicles back, is a deadlock."""
 STREAM_GAP_DECAY = 0.99
 """Per streamed set, the factor by which the remembered longest gap fades (about 30 s at 10 Hz
 to a third): a plan's pause in the stream is remembered from one horizon to the next."""
@@ -680,6 +684,13 @@ class GroundStation:
                 obstacles.append(Obstacle(tuple(float(c) for c in v.position), 0.5 * d_safe + self.limits.speed_up))
         return tuple(obstacles)
 
+    @staticmethod
+    def _hovering_keep_out(position: np.ndarray, others: np.ndarray, d_safe: float) -> Obstacle:
+        """A hovering vehicle as a keep-out for the planner: ``d_safe`` round it, less where a
+        vehicle being planned is already closer (it must be free to move away)."""
+        nearest = float(np.linalg.norm(others - position, axis=1).min()) if len(others) else math.inf
+        return Obstacle(tuple(float(c) for c in position), max(0.0, min(0.5 * d_safe, nearest - 0.5 * d_safe - 0.05)))
+
     # ------------------------------------------------------------------ the closed loop
     def fly_rhc(self, systems: list[int], targets: np.ndarray, leader: int, config: RHCConfig,
                 tolerance: float, phase: str, max_horizons: int) -> str:
@@ -700,6 +711,10 @@ class GroundStation:
         within_since: float | None = None
         next_plan = start
         best_error, progress_at, held_back, last_gate_note = math.inf, start, False, -5
+        waiting: dict[int, int] = {}   # a deadlock's way out: vehicles held still (row) while ...
+        mover: int | None = None       # ... this one (row) flies to its slot first
+        turn: RecedingHorizonController | None = None   # (planning the others meanwhile)
+        wait_until = math.inf
         if phase != "stage":
             self.priority = [systems[leader]] + [s for s in systems if s != systems[leader]]
         for k in range(max_horizons):
@@ -749,9 +764,17 @@ class GroundStation:
                 if self._velocity:
                     self._stream_setpoints()
                     self._next_setpoints = self.clock.now() + 1.0 / self.options.setpoint_rate
-                plan = ctl.plan(x_plan)
+                if waiting:  # the others planned round the hovering ones (kept D_safe off), which stay still
+                    active = [i for i in range(len(systems)) if i not in waiting.values()]
+                    turn.obstacles = ctl.obstacles + tuple(self._hovering_keep_out(x_plan[i], x_plan[active], config.d_safe)
+                                                           for i in waiting.values())
+                    plan = turn.plan(x_plan[active])
+                    velocities = np.zeros((1, len(systems), 3))
+                    velocities[0][active] = turn.model.velocity(plan.inputs[:1])[0]
+                else:
+                    plan = ctl.plan(x_plan)
+                    velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 solve_wall = time.perf_counter() - t_solve
-                velocities = ctl.model.velocity(plan.inputs[:1])  # the station replans every T: only step 1 flies
                 velocities[0] = self.limits.shape(velocities[0], x_plan, targets)
                 velocities[0][stale] = 0.0
                 # The one gate between the planner and the wire: the plan held a horizon, then
@@ -767,19 +790,55 @@ class GroundStation:
                     if k - last_gate_note >= 5:
                         last_gate_note = k
                         self.event(f"{phase}: safety gate {decision.describe(systems)}")
-                self._velocity = {s: decision.velocities[i].copy() for i, s in enumerate(systems)}
+                # What is streamed is the plan itself: every set goes through the gate's fast
+                # layer (held a period and the periods a link may drop, then braked), which lets
+                # a vehicle go as soon as that is safe instead of holding the plan-time verdict
+                # (a whole horizon held) until the next plan.
+                self._velocity = {s: velocities[0][i].copy() for i, s in enumerate(systems)}
                 self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
                 plan_sent = True
             # Deadlock: no progress while the gate holds vehicles back. The right of way turns
             # over (the vehicles held back go first), and the report says so.
-            if erms < best_error - 0.05 * max(tolerance, 1.0):
+            if mover is not None and (float(np.linalg.norm(x_now[mover] - targets[mover])) < max(tolerance, 0.25 * config.d_safe)
+                                      or now > wait_until):
+                self.event(f"{phase}: vehicle {systems[mover]} "
+                           + ("is at its slot" if now <= wait_until else "had its turn")
+                           + f"; vehicles {_ids(sorted(waiting))} go on")
+                waiting, mover, wait_until, turn = {}, None, math.inf, None
+                progress_at, best_error = now, math.inf
+            if erms < best_error - max(0.05 * max(tolerance, 1.0), PROGRESS * best_error):
                 best_error, progress_at = erms, now
                 self._held.clear()
-            elif held_back and now - progress_at > self.options.deadlock_after:
+            elif held_back and mover is None and not ctl.relative and now - progress_at > self.options.deadlock_after:
+                # Still stuck with every vehicle flying to its own slot: one at a time. The held
+                # vehicle farthest from its slot flies first; the others held back hover and
+                # are kept clear of, until it is at its slot (or has had its turn).
+                rows = [systems.index(s) for s in sorted(self._held) if s in systems] or list(range(len(systems)))
+                far = np.linalg.norm(x_now - targets, axis=1)
+                mover = max(rows, key=lambda i: far[i])
+                waiting = {systems[i]: i for i in rows if i != mover and far[i] >= tolerance}
+                active = [i for i in range(len(systems)) if i not in waiting.values()]
+                turn = RecedingHorizonController(targets[active], active.index(mover), config, seed=sc.seed + k)
+                turn.relative = False
+                self.priority = [systems[mover]] + [s for s in self.priority if s != systems[mover]]
+                wait_until = now + 2.0 * self.options.deadlock_after
+                what = (f"{phase}: deadlock (RMS error {erms:.2f} m, no progress for {now - progress_at:.0f} s "
+                        f"with the gate holding vehicles back): vehicle {systems[mover]} flies to its slot first; "
+                        f"vehicles {_ids(sorted(waiting)) or 'none'} hover until it is there")
+                self.outcome.deadlocks.append(what)
+                self.event(what)
+                progress_at, held_back, best_error = now, False, math.inf
+                self._held.clear()
+            elif held_back and mover is None and now - progress_at > self.options.deadlock_after:
                 names = sorted(self._held) or ([systems[i] for i in decision.changed] if decision is not None else [])
                 self.priority = names + [s for s in self.priority if s not in names]
                 what = (f"{phase}: deadlock (RMS error {erms:.2f} m, no progress for {now - progress_at:.0f} s "
                         f"with the gate holding vehicles back): right of way given to vehicles {_ids(names) or 'none'}")
+                if ctl.relative and len(systems) > 1:
+                    # Followers chasing a held leader's offsets gather where it is stuck, in the
+                    # way: from here every vehicle flies to its own slot.
+                    ctl.relative = False
+                    what += "; the followers now fly to their own slots, not to their offsets from the leader"
                 self.outcome.deadlocks.append(what)
                 self.event(what)
                 progress_at, held_back, best_error = now, False, math.inf
