@@ -17,7 +17,9 @@ from pathlib import Path
 import pytest
 
 from gcs.flight_log import flight_metrics, load_flight
+from gcs.safety.gate import planning_room
 from gcs.scenario import load_scenario
+from gcs.simulate import run_simulation
 
 HERE = Path(__file__).parent / "scenarios"
 SPEEDUP = 2.0  # 16 vehicles, the planner and the gate at 10 Hz on a shared 2-core machine
@@ -40,10 +42,18 @@ CASES = [
     ("grid-to-v-16.toml", ()),
     ("grid-to-line-16.toml", ("--encoder", "attitude")),
     ("grid-to-v-16.toml", ("--loss", "0.2", "--jitter", "0.1")),
+    ("generated-grid-to-v-25.toml", ("--encoder", "attitude")),
 ]
 
 
-@pytest.mark.parametrize("name,extra", CASES, ids=["line", "v", "line-attitude", "v-lossy"])
+def model_gap(sc) -> float:
+    """How far a MAVLink flight's least separation may lie from ``formation simulate``'s (the
+    README, Safety): the station plans D_safe / 2 wider and the gate keeps each copter's tracking
+    room at full speed (``planning_room``) on both vehicles of a pair."""
+    return 0.5 * sc.controller.d_safe + 2.0 * planning_room(sc.controller.make_model().max_speed)
+
+
+@pytest.mark.parametrize("name,extra", CASES, ids=["line", "v", "line-attitude", "v-lossy", "v25-attitude"])
 def test_the_hard_crossing_cases_keep_d_safe_in_the_telemetry(tmp_path, name, extra) -> None:
     scenario = HERE / name
     proc = fly(scenario, tmp_path / "out", *extra)
@@ -56,6 +66,10 @@ def test_the_hard_crossing_cases_keep_d_safe_in_the_telemetry(tmp_path, name, ex
     # the gate was needed: it changed what the planner proposed before it went out
     assert report["gate_interventions"] > 0
     assert proc.returncode == (0 if report["reached"] else 1), proc.stdout[-2000:] + proc.stderr[-2000:]
+    # simulate (the paper's model, the same planner and seed) and the flight agree on the least
+    # separation within the margin the README states
+    simulated = run_simulation(sc).safety.least_distance
+    assert simulated >= d_safe and abs(m.least_separation - simulated) <= model_gap(sc), (simulated, m.least_separation)
     # Whether these dense cases also finish is not asserted: the gate can hold them in a deadlock
     # that handing the right of way over does not resolve within the horizons (issue 15 stays
     # open on that); a run that does not finish must say so with exit 1 (above).

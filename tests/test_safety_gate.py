@@ -254,3 +254,25 @@ def test_an_old_fix_widens_the_margin() -> None:
     fresh = gate.filter(FleetSnapshot(x, np.zeros_like(x), np.zeros_like(x), np.zeros(2)), proposal, (0.1, 0.3))
     stale = gate.filter(FleetSnapshot(x, np.zeros_like(x), np.zeros_like(x), np.full(2, 1.0)), proposal, (0.1, 0.3))
     assert fresh.least_distance > stale.least_distance + 2.0  # 2.5 m/s^2 x (1 s)^2 each
+
+
+# A case Hypothesis found (in its example database, from a mutation run) that the gate does not
+# save, before and after the speed-up of issue 15: 20 vehicles of a 5 x 4 grid (9 m) cross to a
+# line 2.75 m lower at 12 m/s. Vehicle 7 follows vehicle 6 west at 11.7 m/s, 13.8 m behind; 6
+# brakes for its slot at 3.0 m/s^2 (vehicle_sim's position loop adds to WPNAV_ACCEL's 2.5 that
+# the prediction assumes) while 7, told to brake, still accelerates for 0.2 s: braking both is
+# predicted at 1.4 m one period after it was predicted to keep D_safe, and they come to 1.18 m.
+# The prediction's tube does not bound a leader braking harder than WPNAV_ACCEL ahead of a
+# lagging follower. Strict: when the gate is fixed this test fails and the mark must go.
+FOLLOWING_CASE_X = [79.2392, -46.7608, -1.7608, 7.2392, 16.2392, -64.7608, -73.7608, -28.7608, 88.2392, -55.7608,
+                    52.2392, -10.7608, -82.7608, 25.2392, 61.2392, 34.2392, -19.7608, -37.7608, 70.2392, 43.2392]
+
+
+@pytest.mark.xfail(strict=True, reason="known hole (issue 15 open): a leader braking harder than predicted "
+                                       "ahead of a lagging follower; 1.18 m with D_safe 3 m")
+def test_a_follower_behind_a_leader_braking_for_its_slot_keeps_d_safe() -> None:
+    k = np.arange(20)
+    starts = np.column_stack([(k % 5) * 9.0 - 18.0, (k // 5) * 9.0 - 18.0, np.full(20, 20.0)])
+    targets = np.column_stack([FOLLOWING_CASE_X, np.full(20, -4.60426572), np.full(20, 17.24584114)])
+    least, _, _ = fly_through_gate(starts, targets, 3.0, 12.0, 15.0)
+    assert least >= 3.0, f"{least:.3f} m"
