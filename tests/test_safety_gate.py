@@ -276,3 +276,22 @@ def test_a_follower_behind_a_leader_braking_for_its_slot_keeps_d_safe() -> None:
     targets = np.column_stack([FOLLOWING_CASE_X, np.full(20, -4.60426572), np.full(20, 17.24584114)])
     least, _, _ = fly_through_gate(starts, targets, 3.0, 12.0, 15.0)
     assert least >= 3.0, f"{least:.3f} m"
+
+
+# A second one, from the same property once the gate had a quarter-speed level (issue 15): eight
+# vehicles from random starts converge on a grid at 13 m/s with D_safe 5 m; vehicles 2 and 5 pass
+# one set at 5.04 m predicted, and one period later even braking both is predicted under D_safe
+# (4.89 m): the same jump in the prediction, and 4.26 m flown. Fails with the gate before the
+# speed-up too. Strict, as above.
+CROSSING_STARTS = [[8.5171, -8.8148, 20.0], [-51.666, -19.3363, 20.0], [15.4656, -60.8834, 20.0], [47.6829, 45.0631, 20.0],
+                   [-58.0006, 38.4919, 20.0], [-40.119, 24.8989, 20.0], [58.3746, 61.7285, 20.0], [20.7841, -42.8182, 20.0]]
+CROSSING_TARGETS = [[-15.6065, 9.0646, 22.734], [-21.2004, -4.4401, 22.734], [-15.6065, -17.9448, 22.734],
+                    [16.9968, -4.4401, 22.734], [-2.1018, -23.5387, 22.734], [-2.1018, 14.6585, 22.734],
+                    [11.403, 9.0646, 22.734], [11.403, -17.9448, 22.734]]
+
+
+@pytest.mark.xfail(strict=True, reason="known hole (issue 15 open): the braking prediction jumps from one "
+                                       "period to the next; 4.26 m with D_safe 5 m")
+def test_eight_vehicles_converging_at_thirteen_metres_per_second_keep_d_safe() -> None:
+    least, _, _ = fly_through_gate(np.array(CROSSING_STARTS), np.array(CROSSING_TARGETS), 5.0, 13.0, 15.0)
+    assert least >= 5.0, f"{least:.3f} m"

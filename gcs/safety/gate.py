@@ -11,7 +11,7 @@ and followed by braking to rest (what every copter does if no further setpoint c
 the gate itself sends next if nothing better passes), the *predicted* paths of every pair keep
 at least ``d_safe`` apart with each vehicle anywhere inside its uncertainty, and every vehicle
 stays out of every obstacle's keep-out. When a set fails, the vehicle of a failing pair that is
-later in the priority order is slowed (to half, then a quarter of its proposed velocity), then braked (told zero); its
+later in the priority order is slowed (half its proposed velocity), then braked (told zero); its
 partner follows the same steps once the first is braked. This stops: every step changes one level
 of one vehicle, and every vehicle braked passes by definition, since a pair already too close
 for its speed (even both braking it comes under D_safe, as predicted) is held to what braking
@@ -70,9 +70,11 @@ TRACKING_FLOOR = 0.1
 SUBSAMPLES = 4
 """Checked points between two predicted samples (linear in between)."""
 
-LEVEL_FACTORS = (1.0, 0.5, 0.25, 0.0)
+LEVEL_FACTORS = (1.0, 0.5, 0.0)
 """The fraction of its proposed velocity a vehicle is sent at each level: as proposed, slowed
-twice (halved, quartered: a dense fleet still creeps where half speed is too fast), braked."""
+(halved), braked. A quarter-speed level between (tried in issue 15) let a dense 16-vehicle V
+finish once, but with it the in-process property test's examples met a fleet the gate cannot
+keep apart (nor can it with three levels: the strict xfails in tests/test_safety_gate.py)."""
 FULL, SLOW, BRAKE = 0, 1, len(LEVEL_FACTORS) - 1
 LEVEL_NAMES = ("as proposed",) + ("slowed",) * (BRAKE - 1) + ("braked",)
 
