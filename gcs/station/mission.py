@@ -790,11 +790,11 @@ class GroundStation:
                     if k - last_gate_note >= 5:
                         last_gate_note = k
                         self.event(f"{phase}: safety gate {decision.describe(systems)}")
-                # What is streamed is the plan itself: every set goes through the gate's fast
-                # layer (held a period and the periods a link may drop, then braked), which lets
-                # a vehicle go as soon as that is safe instead of holding the plan-time verdict
-                # (a whole horizon held) until the next plan.
-                self._velocity = {s: velocities[0][i].copy() for i, s in enumerate(systems)}
+                # What the plan-time verdict lets through (checked held a whole horizon) is
+                # streamed, each set through the fast layer again. Streaming the plan itself (only
+                # the fast layer's short holds) let dense fleets finish sooner but flew a
+                # 25-vehicle case into a breach (issue 15).
+                self._velocity = {s: decision.velocities[i].copy() for i, s in enumerate(systems)}
                 self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
                 plan_sent = True
             # Deadlock: no progress while the gate holds vehicles back. The right of way turns
