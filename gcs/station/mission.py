@@ -45,10 +45,6 @@ from .membership import Formation, LostVehicle
 from .vehicle_limits import PARAMETERS, VehicleLimits
 
 
-PROGRESS = 0.02
-"""A closed loop makes progress when its RMS error falls by this fraction (or by 5 % of the
-tolerance, at least 5 cm); ``deadlock_after`` seconds without it, with the gate holding
-vehicles back, is a deadlock."""
 STREAM_GAP_DECAY = 0.99
 """Per streamed set, the factor by which the remembered longest gap fades (about 30 s at 10 Hz
 to a third): a plan's pause in the stream is remembered from one horizon to the next."""
@@ -806,7 +802,7 @@ class GroundStation:
                            + f"; vehicles {_ids(sorted(waiting))} go on")
                 waiting, mover, wait_until, turn = {}, None, math.inf, None
                 progress_at, best_error = now, math.inf
-            if erms < best_error - max(0.05 * max(tolerance, 1.0), PROGRESS * best_error):
+            if erms < best_error - 0.05 * max(tolerance, 1.0):  # progress (a relative rule, 2 %, declared spurious deadlocks)
                 best_error, progress_at = erms, now
                 self._held.clear()
             elif held_back and mover is None and not ctl.relative and now - progress_at > self.options.deadlock_after:
