@@ -793,8 +793,10 @@ class GroundStation:
                 self._velocity = {s: decision.velocities[i].copy() for i, s in enumerate(systems)}
                 self._stream_setpoints()  # the new plan goes out at once; the schedule goes on
                 plan_sent = True
-            # Deadlock: no progress while the gate holds vehicles back. The right of way turns
-            # over (the vehicles held back go first), and the report says so.
+            # Deadlock: no progress while the gate holds vehicles back. First the right of way
+            # turns over (the vehicles held back go first) and the followers fly to their own
+            # slots; if the fleet stalls again, one vehicle at a time (a turn ends at its slot or
+            # after 2 x deadlock_after). Each step is an event and a line of the report.
             if mover is not None and (float(np.linalg.norm(x_now[mover] - targets[mover])) < max(tolerance, 0.25 * config.d_safe)
                                       or now > wait_until):
                 self.event(f"{phase}: vehicle {systems[mover]} "
